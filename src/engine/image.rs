@@ -1,0 +1,111 @@
+//! Small image planes the pipeline works on: grey `f32` for tracking and correlation, and
+//! an opponent-colour pair so coloured markers break an object's shape symmetry.
+
+/// A single-channel image, row-major, values roughly 0..=255.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plane {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f32>,
+}
+
+impl Plane {
+    pub fn new(width: usize, height: usize) -> Self {
+        Self {
+            width,
+            height,
+            data: vec![0.0; width * height],
+        }
+    }
+
+    pub fn from_fn(width: usize, height: usize, mut f: impl FnMut(usize, usize) -> f32) -> Self {
+        let mut data = Vec::with_capacity(width * height);
+        for y in 0..height {
+            for x in 0..width {
+                data.push(f(x, y));
+            }
+        }
+        Self {
+            width,
+            height,
+            data,
+        }
+    }
+
+    #[inline]
+    pub fn get(&self, x: usize, y: usize) -> f32 {
+        self.data[y * self.width + x]
+    }
+
+    /// Bilinear sample; `None` outside the picture.
+    #[inline]
+    pub fn sample(&self, x: f64, y: f64) -> Option<f32> {
+        if !(x >= 0.0 && y >= 0.0) {
+            return None;
+        }
+        let x0 = x.floor() as usize;
+        let y0 = y.floor() as usize;
+        if x0 + 1 >= self.width || y0 + 1 >= self.height {
+            return None;
+        }
+        let fx = (x - x0 as f64) as f32;
+        let fy = (y - y0 as f64) as f32;
+        let row = y0 * self.width;
+        let p00 = self.data[row + x0];
+        let p10 = self.data[row + x0 + 1];
+        let p01 = self.data[row + self.width + x0];
+        let p11 = self.data[row + self.width + x0 + 1];
+        let top = p00 + (p10 - p00) * fx;
+        let bottom = p01 + (p11 - p01) * fx;
+        Some(top + (bottom - top) * fy)
+    }
+
+    /// Bilinear sample with the coordinates clamped into the picture.
+    #[inline]
+    pub fn sample_clamped(&self, x: f64, y: f64) -> f32 {
+        let x = x.clamp(0.0, (self.width - 2) as f64);
+        let y = y.clamp(0.0, (self.height - 2) as f64);
+        self.sample(x, y).unwrap_or(0.0)
+    }
+
+    /// Halves each side with a 2×2 box filter (one pyramid level).
+    pub fn half(&self) -> Plane {
+        let width = (self.width / 2).max(1);
+        let height = (self.height / 2).max(1);
+        Plane::from_fn(width, height, |x, y| {
+            let sx = (2 * x).min(self.width - 1);
+            let sy = (2 * y).min(self.height - 1);
+            let sx1 = (sx + 1).min(self.width - 1);
+            let sy1 = (sy + 1).min(self.height - 1);
+            0.25 * (self.get(sx, sy) + self.get(sx1, sy) + self.get(sx, sy1) + self.get(sx1, sy1))
+        })
+    }
+
+    pub fn mean(&self) -> f32 {
+        if self.data.is_empty() {
+            return 0.0;
+        }
+        self.data.iter().sum::<f32>() / self.data.len() as f32
+    }
+}
+
+/// One decoded frame at the working resolution.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// Presentation time in seconds from the clip's first frame.
+    pub t_s: f64,
+    /// Luma.
+    pub gray: Plane,
+    /// Opponent colour channels (B−Y, R−Y) at the same size as `gray`.
+    pub chroma: [Plane; 2],
+}
+
+impl Frame {
+    pub fn width(&self) -> usize {
+        self.gray.width
+    }
+
+    pub fn height(&self) -> usize {
+        self.gray.height
+    }
+}

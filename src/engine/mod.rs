@@ -1,0 +1,22 @@
+//! The measurement pipeline: decode → track → fit → rectify → angle → estimate.
+//!
+//! Each stage is a module with plain data in and out; only `decode` touches files. The
+//! [`Engine`] strings them together for one clip and is all the CLI and the service call.
+
+pub mod angle;
+pub mod decode;
+pub mod error;
+pub mod estimate;
+pub mod fit;
+pub mod image;
+pub mod pipeline;
+pub mod polar;
+pub mod rectify;
+pub mod stats;
+pub mod track;
+pub mod types;
+
+pub use error::EngineError;
+pub use pipeline::{Engine, JobControl};
+pub use track::{Track, Tracker};
+pub use types::*;

@@ -1,0 +1,1 @@
+//! rectify stage.

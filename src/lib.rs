@@ -1,0 +1,10 @@
+//! spinrate: measures how fast an object spins (RPM) from a short phone video.
+//!
+//! - [`engine`]: the measurement pipeline as a library (decode → track → fit → rectify →
+//!   angle → estimate).
+//! - [`service`]: the HTTP service around it (routes, job queue and workers, SQLite storage).
+//! - [`cli`]: the command line (`spinrate estimate`, `eval`, `bench`, `serve`).
+
+pub mod cli;
+pub mod engine;
+pub mod service;
