@@ -5,9 +5,15 @@ use clap::{Parser, Subcommand};
 pub mod bench;
 pub mod estimate;
 pub mod eval;
+pub mod loadtest;
+pub mod synth;
 
 #[derive(Debug, Parser)]
-#[command(name = "spinrate", version, about = "Measures rotation speed (RPM) from a video")]
+#[command(
+    name = "spinrate",
+    version,
+    about = "Measures rotation speed (RPM) from a video"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -23,15 +29,42 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Run the HTTP service.
     Serve(crate::service::ServeArgs),
+    /// Fire a bounded burst of uploads and polls at a running service on this machine.
+    Loadtest(loadtest::LoadtestArgs),
+    /// Write a synthetic clip of a spinning object and print its ground truth (JSON).
+    Synth(synth::SynthArgs),
 }
 
 /// Runs the command line; returns the process exit code.
 pub fn main() -> i32 {
     let cli = Cli::parse();
     match cli.command {
-        Command::Estimate(args) => estimate::run(args),
-        Command::Eval(args) => eval::run(args),
-        Command::Bench(args) => bench::run(args),
+        Command::Estimate(args) => {
+            init_cli_logging();
+            estimate::run(args)
+        }
+        Command::Eval(args) => {
+            init_cli_logging();
+            eval::run(args)
+        }
+        Command::Bench(args) => {
+            init_cli_logging();
+            bench::run(args)
+        }
         Command::Serve(args) => crate::service::run(args),
+        Command::Loadtest(args) => loadtest::run(args),
+        Command::Synth(args) => synth::run(args),
     }
+}
+
+/// Offline commands log warnings to stderr; `RUST_LOG=spinrate=debug` shows the engine's
+/// reasoning (hypotheses, scores) too. stdout stays clean for `--json`.
+fn init_cli_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
 }

@@ -27,6 +27,9 @@ pub enum EngineError {
     InvalidOptions(String),
     #[error("the tracker failed: {0}")]
     Tracker(String),
+    /// The configured tracker cannot be set up (runtime library or model missing or unusable).
+    #[error("the tracker is not available: {0}")]
+    TrackerUnavailable(String),
     #[error("the measurement was canceled")]
     Canceled,
     #[error("I/O error: {0}")]
@@ -48,6 +51,7 @@ impl EngineError {
             Self::TooFewFrames { .. } => "too_few_frames",
             Self::InvalidOptions(_) => "invalid_options",
             Self::Tracker(_) => "tracker_failed",
+            Self::TrackerUnavailable(_) => "tracker_unavailable",
             Self::Canceled => "canceled",
             Self::Io(_) => "io_error",
         }
@@ -55,6 +59,9 @@ impl EngineError {
 
     /// True when the input (clip or options) is at fault rather than the machine.
     pub fn is_bad_input(&self) -> bool {
-        !matches!(self, Self::Tracker(_) | Self::Canceled | Self::Io(_))
+        !matches!(
+            self,
+            Self::Tracker(_) | Self::TrackerUnavailable(_) | Self::Canceled | Self::Io(_)
+        )
     }
 }

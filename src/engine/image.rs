@@ -68,16 +68,33 @@ impl Plane {
         self.sample(x, y).unwrap_or(0.0)
     }
 
-    /// Halves each side with a 2×2 box filter (one pyramid level).
+    /// Halves each side after a 5-tap binomial blur (one Gaussian pyramid level), so detail
+    /// finer than the new sampling does not alias into false motion.
     pub fn half(&self) -> Plane {
-        let width = (self.width / 2).max(1);
-        let height = (self.height / 2).max(1);
+        const TAPS: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
+        let (w, h) = (self.width, self.height);
+        let width = (w / 2).max(1);
+        let height = (h / 2).max(1);
+        // Horizontal pass at the decimated columns, then the vertical pass at decimated rows.
+        let mut rows = Plane::new(width, h);
+        for y in 0..h {
+            for x in 0..width {
+                let mut sum = 0.0;
+                for (k, tap) in TAPS.iter().enumerate() {
+                    let sx = (2 * x as isize + k as isize - 2).clamp(0, w as isize - 1) as usize;
+                    sum += tap * self.data[y * w + sx];
+                }
+                rows.data[y * width + x] = sum;
+            }
+        }
         Plane::from_fn(width, height, |x, y| {
-            let sx = (2 * x).min(self.width - 1);
-            let sy = (2 * y).min(self.height - 1);
-            let sx1 = (sx + 1).min(self.width - 1);
-            let sy1 = (sy + 1).min(self.height - 1);
-            0.25 * (self.get(sx, sy) + self.get(sx1, sy) + self.get(sx, sy1) + self.get(sx1, sy1))
+            TAPS.iter()
+                .enumerate()
+                .map(|(k, tap)| {
+                    let sy = (2 * y as isize + k as isize - 2).clamp(0, h as isize - 1) as usize;
+                    tap * rows.data[sy * width + x]
+                })
+                .sum()
         })
     }
 

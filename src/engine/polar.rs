@@ -1,1 +1,412 @@
-//! polar stage.
+//! The image-correlation estimate: the rectified object resampled into polar coordinates,
+//! where a rotation is a circular shift along the angle axis. Shifts between frames are
+//! measured by FFT cross-correlation with sub-bin peak refinement. Unlike point tracking this
+//! does not care how far a point moves between frames, only how far the whole pattern turns.
+
+use std::f64::consts::PI;
+use std::sync::Arc;
+
+use rustfft::num_complex::Complex32;
+use rustfft::{Fft, FftPlanner};
+
+use super::image::{Frame, Plane};
+use super::rectify::PlaneMap;
+use super::stats::parabolic_peak_offset;
+
+/// Where and how finely to sample the object.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PolarGrid {
+    pub map: PlaneMap,
+    /// Outer radius of the object in plane pixels.
+    pub radius_px: f64,
+    /// Inner and outer ring as fractions of `radius_px`.
+    pub ring: (f64, f64),
+    pub rings: usize,
+    /// Samples around each ring (a power of two keeps the FFTs fast).
+    pub angles: usize,
+}
+
+/// Relative weight of the two colour channels against luma: coloured markers on an
+/// otherwise symmetric object are what tell its arms apart.
+const CHROMA_WEIGHT: f32 = 1.5;
+/// Per-sample noise variance assumed when weighting rings, grey levels²: rings whose texture
+/// is at the noise level contribute little.
+const NOISE_VARIANCE: f32 = 4.0;
+/// Correlations are upsampled this many times by zero-padding before peak search.
+const UPSAMPLE: usize = 4;
+
+/// Which channels a correlation uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Channels {
+    /// Luma alone: the object's shape and shading.
+    Luma,
+    /// Luma and colour.
+    All,
+}
+
+/// One frame's rings as spectra, weighted and ready to correlate.
+pub struct PolarSpectra {
+    /// Spectrum of length `angles` (zero mean) for each ring and channel, at index
+    /// `3·ring + channel` (channel 0 = luma, 1 and 2 = colour).
+    pub spectra: Vec<Vec<Complex32>>,
+    /// Fraction of samples that fell inside the picture.
+    pub coverage: f64,
+}
+
+/// Plans FFTs once for a grid size.
+pub struct PolarCorrelator {
+    pub grid: PolarGrid,
+    forward: Arc<dyn Fft<f32>>,
+    inverse_upsampled: Arc<dyn Fft<f32>>,
+}
+
+/// A peak of a circular correlation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Peak {
+    /// Rotation from the first frame to the second, degrees in (−180, 180].
+    pub shift_deg: f64,
+    /// Normalised correlation at the peak (1 = identical after the shift).
+    pub score: f64,
+}
+
+impl PolarCorrelator {
+    pub fn new(grid: PolarGrid) -> Self {
+        let mut planner = FftPlanner::new();
+        Self {
+            grid,
+            forward: planner.plan_fft_forward(grid.angles),
+            inverse_upsampled: planner.plan_fft_inverse(grid.angles * UPSAMPLE),
+        }
+    }
+
+    fn ring_radius(&self, ring: usize) -> f64 {
+        let (inner, outer) = self.grid.ring;
+        let fraction = if self.grid.rings <= 1 {
+            outer
+        } else {
+            inner + (outer - inner) * ring as f64 / (self.grid.rings - 1) as f64
+        };
+        fraction * self.grid.radius_px
+    }
+
+    /// Samples a frame along the rings (luma and both colour channels) and transforms them.
+    pub fn spectra(&self, frame: &Frame) -> PolarSpectra {
+        let planes: [(&Plane, f32); 3] = [
+            (&frame.gray, 1.0),
+            (&frame.chroma[0], CHROMA_WEIGHT),
+            (&frame.chroma[1], CHROMA_WEIGHT),
+        ];
+        let n = self.grid.angles;
+        let mut spectra = Vec::with_capacity(3 * self.grid.rings);
+        let mut inside = 0usize;
+        let mut total = 0usize;
+        // Sample positions are shared by the three planes.
+        for ring in 0..self.grid.rings {
+            let radius = self.ring_radius(ring);
+            let positions: Vec<Option<(f64, f64)>> = (0..n)
+                .map(|j| {
+                    let phi = 2.0 * PI * j as f64 / n as f64;
+                    let (x, y) = self
+                        .grid
+                        .map
+                        .to_image(radius * phi.cos(), radius * phi.sin());
+                    let fits = x >= 0.0
+                        && y >= 0.0
+                        && x < (frame.width() - 1) as f64
+                        && y < (frame.height() - 1) as f64;
+                    fits.then_some((x, y))
+                })
+                .collect();
+            inside += positions.iter().filter(|p| p.is_some()).count();
+            total += n;
+            // Outer rings carry more angular information per degree.
+            let radius_weight = (radius / self.grid.radius_px) as f32;
+            for &(plane, channel_weight) in &planes {
+                let samples: Vec<f32> = positions
+                    .iter()
+                    .map(|p| p.and_then(|(x, y)| plane.sample(x, y)).unwrap_or(f32::NAN))
+                    .collect();
+                let valid: Vec<f32> = samples.iter().copied().filter(|v| v.is_finite()).collect();
+                let mean = if valid.is_empty() {
+                    0.0
+                } else {
+                    valid.iter().sum::<f32>() / valid.len() as f32
+                };
+                let variance = if valid.is_empty() {
+                    0.0
+                } else {
+                    valid.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / valid.len() as f32
+                };
+                let scale = channel_weight * radius_weight / (variance + NOISE_VARIANCE).sqrt();
+                let mut buffer: Vec<Complex32> = samples
+                    .iter()
+                    .map(|v| {
+                        let centred = if v.is_finite() { v - mean } else { 0.0 };
+                        Complex32::new(centred * scale, 0.0)
+                    })
+                    .collect();
+                self.forward.process(&mut buffer);
+                spectra.push(buffer);
+            }
+        }
+        PolarSpectra {
+            spectra,
+            coverage: inside as f64 / total.max(1) as f64,
+        }
+    }
+
+    /// Circular cross-correlation of two frames over rotation, upsampled; index `m` of the
+    /// result is a rotation of `m · 360 / len` degrees from `a` to `b`.
+    pub fn correlate(&self, a: &PolarSpectra, b: &PolarSpectra) -> Vec<f64> {
+        self.correlate_channels(a, b, Channels::All)
+    }
+
+    /// [`Self::correlate`] over luma alone or over every channel.
+    pub fn correlate_channels(
+        &self,
+        a: &PolarSpectra,
+        b: &PolarSpectra,
+        channels: Channels,
+    ) -> Vec<f64> {
+        let n = self.grid.angles;
+        let mut cross = vec![Complex32::new(0.0, 0.0); n];
+        let (mut energy_a, mut energy_b) = (0.0f64, 0.0f64);
+        for (index, (sa, sb)) in a.spectra.iter().zip(&b.spectra).enumerate() {
+            if channels == Channels::Luma && index % 3 != 0 {
+                continue;
+            }
+            for k in 0..n {
+                cross[k] += sa[k].conj() * sb[k];
+                energy_a += sa[k].norm_sqr() as f64;
+                energy_b += sb[k].norm_sqr() as f64;
+            }
+        }
+        // Zero-pad the spectrum (keeping negative frequencies at the end) to upsample.
+        let long = n * UPSAMPLE;
+        let mut padded = vec![Complex32::new(0.0, 0.0); long];
+        let half = n / 2;
+        padded[..half].copy_from_slice(&cross[..half]);
+        padded[long - (n - half)..].copy_from_slice(&cross[half..]);
+        self.inverse_upsampled.process(&mut padded);
+        // By Parseval, Σ|A|²/n is the signal's energy, and the inverse transform of the
+        // cross spectrum is n × the circular correlation: this makes a perfect match 1.
+        let norm = (energy_a * energy_b).sqrt().max(1e-12);
+        padded.iter().map(|c| c.re as f64 / norm).collect()
+    }
+
+    /// Rotational self-similarity of one frame: the correlation with itself, same layout as
+    /// [`Self::correlate`].
+    pub fn autocorrelate(&self, a: &PolarSpectra) -> Vec<f64> {
+        self.correlate(a, a)
+    }
+}
+
+/// Differences of consecutive frames' spectra (`out[i]` = frame i+1 − frame i).
+///
+/// Whatever does not turn with the object — background seen around or through it, a hand,
+/// the mount, a fixed reflection, slow changes of light — cancels in a difference, while the
+/// object's change from one frame to the next turns with the object. Correlating differences
+/// therefore measures the object's rotation with no pull towards zero, at any speed (a mean
+/// background model cannot do this when the object hides changing parts of the background).
+pub fn frame_differences(spectra: &[PolarSpectra]) -> Vec<PolarSpectra> {
+    spectra
+        .windows(2)
+        .map(|pair| PolarSpectra {
+            spectra: pair[1]
+                .spectra
+                .iter()
+                .zip(&pair[0].spectra)
+                .map(|(later, earlier)| later.iter().zip(earlier).map(|(l, e)| l - e).collect())
+                .collect(),
+            coverage: pair[0].coverage.min(pair[1].coverage),
+        })
+        .collect()
+}
+
+/// Degrees per index of an upsampled correlation.
+pub fn degrees_per_bin(len: usize) -> f64 {
+    360.0 / len as f64
+}
+
+/// Converts a correlation index (with sub-bin offset) into a shift in (−180, 180].
+fn index_to_shift(index: f64, len: usize) -> f64 {
+    super::stats::wrap_deg(index * degrees_per_bin(len))
+}
+
+/// Sub-bin refined value and position of the maximum at `index`.
+fn refine(correlation: &[f64], index: usize) -> Peak {
+    let len = correlation.len();
+    let left = correlation[(index + len - 1) % len];
+    let right = correlation[(index + 1) % len];
+    let centre = correlation[index];
+    let offset = parabolic_peak_offset(left, centre, right);
+    let value = centre - 0.25 * (left - right) * offset;
+    Peak {
+        shift_deg: index_to_shift(index as f64 + offset, len),
+        score: value,
+    }
+}
+
+/// The strongest local maxima, best first, at least `min_separation_deg` apart.
+pub fn peaks(correlation: &[f64], count: usize, min_separation_deg: f64) -> Vec<Peak> {
+    let len = correlation.len();
+    let mut maxima: Vec<usize> = (0..len)
+        .filter(|&i| {
+            let v = correlation[i];
+            v >= correlation[(i + len - 1) % len] && v > correlation[(i + 1) % len]
+        })
+        .collect();
+    maxima.sort_by(|&x, &y| correlation[y].total_cmp(&correlation[x]));
+    let mut chosen: Vec<Peak> = Vec::new();
+    for index in maxima {
+        let peak = refine(correlation, index);
+        let far = chosen.iter().all(|c| {
+            super::stats::wrap_deg(c.shift_deg - peak.shift_deg).abs() >= min_separation_deg
+        });
+        if far {
+            chosen.push(peak);
+            if chosen.len() == count {
+                break;
+            }
+        }
+    }
+    chosen
+}
+
+/// The best peak within `tolerance_deg` of `expected_deg` (any multiple of 360° away).
+pub fn peak_near(correlation: &[f64], expected_deg: f64, tolerance_deg: f64) -> Option<Peak> {
+    let len = correlation.len();
+    let per_bin = degrees_per_bin(len);
+    let centre = (expected_deg / per_bin).round() as isize;
+    let reach = (tolerance_deg / per_bin).ceil() as isize;
+    let mut best: Option<usize> = None;
+    for step in -reach..=reach {
+        let index = (centre + step).rem_euclid(len as isize) as usize;
+        if best.is_none_or(|b| correlation[index] > correlation[b]) {
+            best = Some(index);
+        }
+    }
+    let index = best?;
+    // A maximum on the edge of the search window is not a peak of this window.
+    let left = correlation[(index + len - 1) % len];
+    let right = correlation[(index + 1) % len];
+    if correlation[index] < left || correlation[index] < right {
+        return None;
+    }
+    let mut peak = refine(correlation, index);
+    // Report the shift on the branch closest to the expectation.
+    peak.shift_deg = expected_deg + super::stats::wrap_deg(peak.shift_deg - expected_deg);
+    Some(peak)
+}
+
+/// Strength of k-fold rotational symmetry in an autocorrelation: the mean correlation at
+/// the k−1 non-trivial symmetric rotations (1 = perfectly symmetric).
+pub fn symmetry_score(autocorrelation: &[f64], order: u32) -> f64 {
+    if order < 2 {
+        return 1.0;
+    }
+    let len = autocorrelation.len();
+    let zero = autocorrelation[0].max(1e-12);
+    let per_bin = degrees_per_bin(len);
+    let tolerance = 3.0;
+    (1..order)
+        .map(|m| {
+            let expected = 360.0 * m as f64 / order as f64;
+            peak_near(autocorrelation, expected, tolerance)
+                .map(|p| p.score / zero)
+                .unwrap_or_else(|| {
+                    autocorrelation[((expected / per_bin).round() as usize) % len] / zero
+                })
+        })
+        .sum::<f64>()
+        / (order - 1) as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A frame whose luma is a function of (radius, angle) about (cx, cy).
+    fn polar_frame(size: usize, centre: (f64, f64), f: impl Fn(f64, f64) -> f64) -> Frame {
+        let gray = Plane::from_fn(size, size, |x, y| {
+            let (dx, dy) = (x as f64 - centre.0, y as f64 - centre.1);
+            f(dx.hypot(dy), dy.atan2(dx)) as f32
+        });
+        Frame {
+            t_s: 0.0,
+            chroma: [Plane::new(size, size), Plane::new(size, size)],
+            gray,
+        }
+    }
+
+    fn texture(rotation_deg: f64) -> impl Fn(f64, f64) -> f64 {
+        let rotation = rotation_deg.to_radians();
+        move |r: f64, phi: f64| {
+            let a = phi - rotation;
+            128.0
+                + 40.0 * (3.0 * a + r * 0.05).sin()
+                + 30.0 * (7.0 * a).cos() * (r * 0.1).sin()
+                + 20.0 * (a + 1.0).sin()
+        }
+    }
+
+    fn correlator(centre: (f64, f64)) -> PolarCorrelator {
+        PolarCorrelator::new(PolarGrid {
+            map: PlaneMap::affine(crate::engine::rectify::Rectification::circle(
+                centre.0, centre.1,
+            )),
+            radius_px: 90.0,
+            ring: (0.2, 0.95),
+            rings: 24,
+            angles: 512,
+        })
+    }
+
+    #[test]
+    fn measures_a_known_rotation_to_a_hundredth_of_a_degree() {
+        let centre = (100.3, 99.6);
+        let correlator = correlator(centre);
+        let a = correlator.spectra(&polar_frame(200, centre, texture(0.0)));
+        for rotation in [0.37, 12.5, -47.25, 91.0, 178.0] {
+            let b = correlator.spectra(&polar_frame(200, centre, texture(rotation)));
+            let best = peaks(&correlator.correlate(&a, &b), 1, 5.0)[0];
+            assert!(
+                (super::super::stats::wrap_deg(best.shift_deg - rotation)).abs() < 0.05,
+                "{rotation}: {best:?}"
+            );
+            assert!(best.score > 0.95, "{best:?}");
+        }
+    }
+
+    #[test]
+    fn peak_near_picks_the_branch_of_the_expectation() {
+        let centre = (100.0, 100.0);
+        let correlator = correlator(centre);
+        let a = correlator.spectra(&polar_frame(200, centre, texture(0.0)));
+        let b = correlator.spectra(&polar_frame(200, centre, texture(30.0)));
+        let correlation = correlator.correlate(&a, &b);
+        let peak = peak_near(&correlation, 750.0, 10.0).unwrap();
+        assert!((peak.shift_deg - 750.0).abs() < 0.1, "{peak:?}");
+        assert!(peak_near(&correlation, 120.0, 10.0).is_none_or(|p| p.score < 0.5));
+    }
+
+    #[test]
+    fn three_fold_symmetry_is_detected_and_one_fold_is_not() {
+        let centre = (100.0, 100.0);
+        let correlator = correlator(centre);
+        let symmetric = polar_frame(200, centre, |r, phi| {
+            128.0 + 60.0 * (3.0 * phi).cos() * (r * 0.08).sin() + 20.0 * (6.0 * phi + r * 0.1).sin()
+        });
+        let spectra = correlator.spectra(&symmetric);
+        let auto = correlator.autocorrelate(&spectra);
+        assert!(symmetry_score(&auto, 3) > 0.95);
+        let plain = correlator.spectra(&polar_frame(200, centre, texture(0.0)));
+        let auto = correlator.autocorrelate(&plain);
+        assert!(
+            symmetry_score(&auto, 3) < 0.5,
+            "{}",
+            symmetry_score(&auto, 3)
+        );
+        assert!(symmetry_score(&auto, 2) < 0.5);
+    }
+}

@@ -29,3 +29,310 @@ pub trait Tracker: Send + Sync {
     /// Returns one [`Track`] per query, in order, each with `frames.len()` entries.
     fn track(&self, frames: &[Frame], queries: &[(f64, f64)]) -> Result<Vec<Track>, EngineError>;
 }
+
+use super::image::Plane;
+
+/// Pyramidal Lucas–Kanade (Bouguet's formulation) with a forward–backward check.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LucasKanade {
+    /// Half size of the square window (pixels at each pyramid level).
+    pub half_window: usize,
+    pub levels: usize,
+    pub max_iterations: usize,
+    /// A point is lost when tracking it forward then back misses its start by more (pixels).
+    pub forward_backward_px: f64,
+    /// Smallest eigenvalue of the window's structure tensor, per pixel, below which the
+    /// window has too little texture to track.
+    pub min_eigenvalue: f64,
+}
+
+impl Default for LucasKanade {
+    fn default() -> Self {
+        Self {
+            half_window: 4,
+            levels: 4,
+            max_iterations: 12,
+            forward_backward_px: 1.0,
+            min_eigenvalue: 1.0,
+        }
+    }
+}
+
+/// One frame's pyramid with its gradients, built once and used by every point.
+struct Level {
+    image: Plane,
+    grad_x: Plane,
+    grad_y: Plane,
+}
+
+fn build_pyramid(gray: &Plane, levels: usize) -> Vec<Level> {
+    let mut out = Vec::with_capacity(levels);
+    let mut image = gray.clone();
+    for level in 0..levels {
+        let (grad_x, grad_y) = gradients(&image);
+        let next =
+            (level + 1 < levels && image.width >= 16 && image.height >= 16).then(|| image.half());
+        out.push(Level {
+            image,
+            grad_x,
+            grad_y,
+        });
+        match next {
+            Some(smaller) => image = smaller,
+            None => break,
+        }
+    }
+    out
+}
+
+/// Scharr derivatives (divided by 32 so they are per pixel).
+fn gradients(image: &Plane) -> (Plane, Plane) {
+    let (w, h) = (image.width, image.height);
+    let at = |x: isize, y: isize| {
+        let x = x.clamp(0, w as isize - 1) as usize;
+        let y = y.clamp(0, h as isize - 1) as usize;
+        image.get(x, y)
+    };
+    let gx = Plane::from_fn(w, h, |x, y| {
+        let (x, y) = (x as isize, y as isize);
+        (3.0 * (at(x + 1, y - 1) - at(x - 1, y - 1))
+            + 10.0 * (at(x + 1, y) - at(x - 1, y))
+            + 3.0 * (at(x + 1, y + 1) - at(x - 1, y + 1)))
+            / 32.0
+    });
+    let gy = Plane::from_fn(w, h, |x, y| {
+        let (x, y) = (x as isize, y as isize);
+        (3.0 * (at(x - 1, y + 1) - at(x - 1, y - 1))
+            + 10.0 * (at(x, y + 1) - at(x, y - 1))
+            + 3.0 * (at(x + 1, y + 1) - at(x + 1, y - 1)))
+            / 32.0
+    });
+    (gx, gy)
+}
+
+impl LucasKanade {
+    /// Tracks one point from pyramid `from` to pyramid `to`, starting from the guess `guess`
+    /// (level-0 pixels). Returns the new position or `None` when lost.
+    fn track_point(
+        &self,
+        from: &[Level],
+        to: &[Level],
+        point: (f64, f64),
+        guess: (f64, f64),
+    ) -> Option<(f64, f64)> {
+        let levels = from.len().min(to.len());
+        let hw = self.half_window as isize;
+        let area = ((2 * hw + 1) * (2 * hw + 1)) as f64;
+        let top_scale = (1usize << (levels - 1)) as f64;
+        let mut flow = (
+            (guess.0 - point.0) / top_scale,
+            (guess.1 - point.1) / top_scale,
+        );
+        for level in (0..levels).rev() {
+            let scale = (1usize << level) as f64;
+            let (px, py) = (point.0 / scale, point.1 / scale);
+            let source = &from[level];
+            let target = &to[level];
+            // Structure tensor and template of the window around the point in `from`.
+            let mut template = Vec::with_capacity(area as usize);
+            let (mut gxx, mut gxy, mut gyy) = (0.0f64, 0.0f64, 0.0f64);
+            for dy in -hw..=hw {
+                for dx in -hw..=hw {
+                    let (sx, sy) = (px + dx as f64, py + dy as f64);
+                    // Windows may hang over the border at coarse levels: clamp, and let the
+                    // final position check decide whether the point is still in the picture.
+                    let value = source.image.sample_clamped(sx, sy);
+                    let ix = source.grad_x.sample_clamped(sx, sy) as f64;
+                    let iy = source.grad_y.sample_clamped(sx, sy) as f64;
+                    gxx += ix * ix;
+                    gxy += ix * iy;
+                    gyy += iy * iy;
+                    template.push((value, ix, iy));
+                }
+            }
+            let determinant = gxx * gyy - gxy * gxy;
+            let trace = gxx + gyy;
+            let min_eigen = 0.5 * (trace - ((gxx - gyy).powi(2) + 4.0 * gxy * gxy).sqrt());
+            if min_eigen / area < self.min_eigenvalue || determinant <= 1e-12 {
+                // Too flat to track here. A coarse level just passes its flow on; at full
+                // resolution the point is lost.
+                if level == 0 {
+                    return None;
+                }
+                flow = (flow.0 * 2.0, flow.1 * 2.0);
+                continue;
+            }
+            for _ in 0..self.max_iterations {
+                let (mut bx, mut by) = (0.0f64, 0.0f64);
+                let mut index = 0;
+                for dy in -hw..=hw {
+                    for dx in -hw..=hw {
+                        let (value, ix, iy) = template[index];
+                        index += 1;
+                        let moved = target
+                            .image
+                            .sample_clamped(px + flow.0 + dx as f64, py + flow.1 + dy as f64);
+                        let difference = (value - moved) as f64;
+                        bx += difference * ix;
+                        by += difference * iy;
+                    }
+                }
+                let step_x = (gyy * bx - gxy * by) / determinant;
+                let step_y = (gxx * by - gxy * bx) / determinant;
+                flow.0 += step_x;
+                flow.1 += step_y;
+                if step_x * step_x + step_y * step_y < 1e-4 {
+                    break;
+                }
+            }
+            if level > 0 {
+                flow = (flow.0 * 2.0, flow.1 * 2.0);
+            }
+        }
+        let result = (point.0 + flow.0, point.1 + flow.1);
+        let base = &to[0].image;
+        let inside = result.0 >= 0.0
+            && result.1 >= 0.0
+            && result.0 < (base.width - 1) as f64
+            && result.1 < (base.height - 1) as f64;
+        inside.then_some(result)
+    }
+
+    fn track_chunk(&self, pyramids: &[Vec<Level>], queries: &[(f64, f64)]) -> Vec<Track> {
+        queries
+            .iter()
+            .map(|&start| {
+                let mut positions = Vec::with_capacity(pyramids.len());
+                positions.push(Some(start));
+                let mut current = Some(start);
+                for pair in pyramids.windows(2) {
+                    current = current.and_then(|p| {
+                        let forward = self.track_point(&pair[0], &pair[1], p, p)?;
+                        let back = self.track_point(&pair[1], &pair[0], forward, p)?;
+                        let miss = (back.0 - p.0).hypot(back.1 - p.1);
+                        (miss <= self.forward_backward_px).then_some(forward)
+                    });
+                    positions.push(current);
+                }
+                Track { positions }
+            })
+            .collect()
+    }
+}
+
+impl Tracker for LucasKanade {
+    fn name(&self) -> String {
+        "lucas-kanade".to_string()
+    }
+
+    fn track(&self, frames: &[Frame], queries: &[(f64, f64)]) -> Result<Vec<Track>, EngineError> {
+        let pyramids: Vec<Vec<Level>> = frames
+            .iter()
+            .map(|f| build_pyramid(&f.gray, self.levels))
+            .collect();
+        // Points are independent: split them over the available cores.
+        let threads = std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+            .clamp(1, 8);
+        let chunk = queries.len().div_ceil(threads).max(1);
+        let tracks = std::thread::scope(|scope| {
+            let handles: Vec<_> = queries
+                .chunks(chunk)
+                .map(|part| scope.spawn(|| self.track_chunk(&pyramids, part)))
+                .collect();
+            handles
+                .into_iter()
+                .flat_map(|h| h.join().expect("tracking threads do not panic"))
+                .collect()
+        });
+        Ok(tracks)
+    }
+}
+
+/// Query points on a grid of spacing `gamma` (the thesis's γ) inside `region`.
+pub fn grid_points(
+    width: usize,
+    height: usize,
+    gamma: f64,
+    region: impl Fn(f64, f64) -> bool,
+) -> Vec<(f64, f64)> {
+    let mut points = Vec::new();
+    let mut y = gamma / 2.0;
+    while y < height as f64 - 1.0 {
+        let mut x = gamma / 2.0;
+        while x < width as f64 - 1.0 {
+            if region(x, y) {
+                points.push((x, y));
+            }
+            x += gamma;
+        }
+        y += gamma;
+    }
+    points
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn textured(width: usize, height: usize, shift: (f64, f64)) -> Frame {
+        let pattern = |x: f64, y: f64| {
+            (128.0
+                + 50.0 * (x * 0.21).sin() * (y * 0.17).cos()
+                + 40.0 * (x * 0.07 + y * 0.11).sin()
+                + 30.0 * (x * 0.13 - y * 0.23).cos()) as f32
+        };
+        let gray = Plane::from_fn(width, height, |x, y| {
+            pattern(x as f64 - shift.0, y as f64 - shift.1)
+        });
+        Frame {
+            t_s: 0.0,
+            chroma: [Plane::new(width, height), Plane::new(width, height)],
+            gray,
+        }
+    }
+
+    #[test]
+    fn follows_a_known_translation() {
+        let frames: Vec<Frame> = (0..4)
+            .map(|i| textured(160, 120, (3.3 * i as f64, -1.7 * i as f64)))
+            .collect();
+        let queries = grid_points(160, 120, 20.0, |x, y| {
+            x > 30.0 && x < 120.0 && y > 30.0 && y < 90.0
+        });
+        assert!(queries.len() >= 8);
+        let tracks = LucasKanade::default().track(&frames, &queries).unwrap();
+        for (query, track) in queries.iter().zip(&tracks) {
+            for (i, position) in track.positions.iter().enumerate() {
+                let Some((x, y)) = *position else {
+                    panic!("lost {query:?} at {i}: {:?}", track.positions)
+                };
+                assert!((x - query.0 - 3.3 * i as f64).abs() < 0.05, "x {x}");
+                assert!((y - query.1 + 1.7 * i as f64).abs() < 0.05, "y {y}");
+            }
+        }
+    }
+
+    #[test]
+    fn drops_points_on_a_flat_image() {
+        let flat = Frame {
+            t_s: 0.0,
+            gray: Plane::from_fn(64, 64, |_, _| 100.0),
+            chroma: [Plane::new(64, 64), Plane::new(64, 64)],
+        };
+        let frames = vec![flat.clone(), flat];
+        let tracks = LucasKanade::default()
+            .track(&frames, &[(32.0, 32.0)])
+            .unwrap();
+        assert_eq!(tracks[0].positions, vec![Some((32.0, 32.0)), None]);
+    }
+
+    #[test]
+    fn grid_respects_the_region_and_spacing() {
+        let points = grid_points(100, 50, 10.0, |x, _| x < 50.0);
+        assert_eq!(points.len(), 5 * 5);
+        assert_eq!(points[0], (5.0, 5.0));
+        assert_eq!(points[1], (15.0, 5.0));
+    }
+}

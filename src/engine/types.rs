@@ -58,7 +58,9 @@ impl TimeWindow {
 
     pub fn new(start_s: f64, end_s: f64) -> Result<Self, String> {
         if !(start_s.is_finite() && start_s >= 0.0) {
-            return Err(format!("window start {start_s} must be a finite number ≥ 0"));
+            return Err(format!(
+                "window start {start_s} must be a finite number ≥ 0"
+            ));
         }
         if end_s.is_nan() || end_s <= start_s {
             return Err(format!(
@@ -309,7 +311,7 @@ pub struct ClipInfo {
     pub rotation_deg: i32,
     pub duration_s: f64,
     pub frame_count: usize,
-    /// Median frame interval's rate measured from timestamps.
+    /// Frame rate measured from the timestamps (1 / mean regular interval).
     pub measured_fps: f64,
     pub nominal_fps: Option<f64>,
     pub dropped_frames: usize,
@@ -323,8 +325,11 @@ pub struct Diagnostics {
     pub analysed_frames: usize,
     pub window: Option<TimeWindow>,
     pub working_scale: f64,
-    /// The common ellipse of the rotating object (display pixels).
+    /// The outline of the rotating object, an imaged circle (display pixels).
     pub object_ellipse: Option<EllipseParams>,
+    /// Where the rotation axis images (display pixels). Under perspective this is not the
+    /// outline's centre.
+    pub rotation_centre: Option<(f64, f64)>,
     pub tracks: Vec<TrackSummary>,
     pub tracks_total: usize,
     pub tracks_kept: usize,

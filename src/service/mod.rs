@@ -1,10 +1,296 @@
-//! The HTTP service around the engine: routes, job queue and worker pool, SQLite storage.
+//! The HTTP service around the engine: `spinrate serve`.
+//!
+//! - [`api`]: routes and handlers ([`api::endpoints`] is the one list of routes; [`app`] builds
+//!   the router from it).
+//! - [`upload`]: streaming multipart uploads to disk; [`metadata`]: validated upload metadata.
+//! - [`queue`] and [`worker`]: the bounded queue and the worker pool that runs the engine off
+//!   the async runtime, with per-job panic isolation, time limits and finish hooks.
+//! - [`store`]: SQLite (migrations in `migrations/`); [`files`]: the data directory.
+//! - [`metrics`]: Prometheus text exposition.
+//! - [`pictures`]: the overlay and plot drawn for each succeeded job, and their routes.
+//! - [`dashboard`]: the web page at `/` (assets compiled in).
+//!
+//! Durability: an upload is written to `tmp/`, fsynced, moved into `jobs/{id}/`, and only then
+//! is the job row committed and `202 Accepted` sent. At start-up, jobs left `running` go back
+//! to `queued`, and every queued job runs.
 
-/// `spinrate serve` flags (placeholder until the service lands).
-#[derive(Debug, clap::Args)]
-pub struct ServeArgs {}
+pub mod api;
+pub mod config;
+pub mod dashboard;
+pub mod error;
+pub mod files;
+pub mod job;
+pub mod metadata;
+pub mod metrics;
+pub mod pictures;
+pub mod queue;
+pub mod store;
+pub mod upload;
+pub mod worker;
 
-pub fn run(_args: ServeArgs) -> i32 {
-    eprintln!("spinrate serve: not built yet");
-    2
+use std::io::Write as _;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+pub use api::{AppState, app};
+pub use config::{Config, LogFormat, ServeArgs};
+pub use worker::{FinishedJob, JobHook, JobOutcome};
+
+use crate::engine::Engine;
+use files::DataDir;
+use metrics::Metrics;
+use queue::JobQueue;
+use store::Store;
+use worker::{WorkerBoard, WorkerContext, WorkerPool};
+
+/// What the service is made of besides its configuration.
+pub struct Components {
+    pub engine: Arc<Engine>,
+    /// Called for every job a worker finishes (see [`JobHook`]); metrics are always added.
+    pub hooks: Vec<Arc<dyn JobHook>>,
+}
+
+impl Components {
+    /// The production set: the built-in tracker and every finished-job hook.
+    pub fn standard() -> Self {
+        let mut components = Self::with_engine(Engine::new(Box::new(
+            crate::engine::track::LucasKanade::default(),
+        )));
+        components
+            .hooks
+            .push(Arc::new(pictures::DiagnosticPictures::default()));
+        components
+    }
+
+    pub fn with_engine(engine: Engine) -> Self {
+        Self {
+            engine: Arc::new(engine),
+            hooks: Vec::new(),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error("data directory {dir}: {source}")]
+    DataDir { dir: String, source: std::io::Error },
+    #[error(transparent)]
+    Store(#[from] store::StoreError),
+    #[error("cannot listen on {addr}: {source}")]
+    Listen {
+        addr: String,
+        source: std::io::Error,
+    },
+    #[error("cannot start worker threads: {0}")]
+    Workers(std::io::Error),
+}
+
+/// A started service: HTTP server, workers and watchdog.
+pub struct RunningService {
+    addr: SocketAddr,
+    state: AppState,
+    pool: WorkerPool,
+    stop_server: tokio::sync::oneshot::Sender<()>,
+    server: tokio::task::JoinHandle<std::io::Result<()>>,
+}
+
+/// How long in-flight HTTP requests may take to finish once the service stops.
+const HTTP_DRAIN: Duration = Duration::from_secs(10);
+
+/// Opens the data directory and database, recovers interrupted jobs, starts the workers and
+/// starts serving. Must be called inside a Tokio runtime.
+pub async fn start(config: Config, components: Components) -> Result<RunningService, StartError> {
+    let root = config.data_dir.clone();
+    let startup = tokio::task::spawn_blocking(move || -> Result<_, StartError> {
+        let data_dir_error = |source| StartError::DataDir {
+            dir: root.display().to_string(),
+            source,
+        };
+        let data = DataDir::open(&root).map_err(data_dir_error)?;
+        let store = Store::open(&data.database())?;
+        let recovery = store.recover(&job::timestamp_now())?;
+        let removed = data
+            .remove_leftovers(&store.job_ids()?)
+            .map_err(data_dir_error)?;
+        tracing::info!(
+            queued = recovery.queued.len(),
+            requeued_interrupted = recovery.requeued,
+            canceled_interrupted = recovery.canceled,
+            removed_leftovers = removed,
+            "database ready"
+        );
+        Ok((data, store, recovery))
+    })
+    .await
+    .expect("start-up does not panic")?;
+    let (data, store, recovery) = startup;
+    let store = Arc::new(store);
+
+    let queue = JobQueue::new(config.queue_capacity);
+    for id in recovery.queued {
+        queue.push_recovered(id);
+    }
+    let board = Arc::new(WorkerBoard::default());
+    let metrics = Arc::new(Metrics::default());
+    let mut hooks: Vec<Arc<dyn JobHook>> = vec![Arc::clone(&metrics) as Arc<dyn JobHook>];
+    hooks.extend(components.hooks);
+    let pool = WorkerPool::start(
+        WorkerContext {
+            store: Arc::clone(&store),
+            queue: Arc::clone(&queue),
+            board: Arc::clone(&board),
+            engine: components.engine,
+            hooks,
+            data: data.clone(),
+            limits: config.limits,
+            job_timeout: config.job_timeout,
+        },
+        config.workers,
+    )
+    .map_err(StartError::Workers)?;
+
+    let listener = match tokio::net::TcpListener::bind(&config.listen).await {
+        Ok(listener) => listener,
+        Err(source) => {
+            pool.shutdown(Duration::ZERO).await;
+            return Err(StartError::Listen {
+                addr: config.listen.clone(),
+                source,
+            });
+        }
+    };
+    let addr = listener.local_addr().map_err(|source| StartError::Listen {
+        addr: config.listen.clone(),
+        source,
+    })?;
+    tracing::info!(
+        %addr,
+        workers = config.workers,
+        queue_capacity = config.queue_capacity,
+        data_dir = %config.data_dir.display(),
+        "serving"
+    );
+    let state = AppState::new(config, data, store, queue, board, metrics);
+    let router = app(state.clone());
+    let (stop_server, stopped) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(async move {
+        axum::serve(listener, router)
+            .with_graceful_shutdown(async {
+                let _ = stopped.await;
+            })
+            .await
+    });
+    Ok(RunningService {
+        addr,
+        state,
+        pool,
+        stop_server,
+        server,
+    })
+}
+
+impl RunningService {
+    /// The address actually bound (useful with port 0).
+    pub fn local_addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    pub fn state(&self) -> &AppState {
+        &self.state
+    }
+
+    /// Stops taking uploads and connections, lets running jobs finish within the configured
+    /// grace period (the rest go back to the queue for the next start), then returns.
+    pub async fn shutdown(self) {
+        self.state.stop_accepting();
+        let _ = self.stop_server.send(());
+        let grace = self.state.config().shutdown_grace;
+        self.pool.shutdown(grace).await;
+        match tokio::time::timeout(HTTP_DRAIN, self.server).await {
+            Ok(Ok(Ok(()))) => {}
+            Ok(Ok(Err(error))) => tracing::error!(%error, "the HTTP server failed"),
+            Ok(Err(error)) => tracing::error!(%error, "the HTTP server task failed"),
+            Err(_) => tracing::warn!("HTTP requests still open after the drain period; dropped"),
+        }
+        tracing::info!("stopped");
+    }
+}
+
+/// `spinrate serve`: runs until SIGTERM or SIGINT; returns the exit code.
+pub fn run(args: ServeArgs) -> i32 {
+    let config = match Config::parse(args) {
+        Ok(config) => config,
+        Err(message) => {
+            eprintln!("spinrate serve: {message}");
+            return 2;
+        }
+    };
+    init_logging(config.log_format);
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .thread_name("spinrate-http")
+        .build()
+    {
+        Ok(runtime) => runtime,
+        Err(error) => {
+            eprintln!("spinrate serve: cannot start the async runtime: {error}");
+            return 1;
+        }
+    };
+    runtime.block_on(async {
+        let service = match start(config, Components::standard()).await {
+            Ok(service) => service,
+            Err(error) => {
+                tracing::error!(%error, "cannot start");
+                eprintln!("spinrate serve: {error}");
+                return 1;
+            }
+        };
+        // The first stdout line, for scripts and tests that asked for port 0.
+        let mut stdout = std::io::stdout();
+        let _ = writeln!(stdout, "listening on {}", service.local_addr());
+        let _ = stdout.flush();
+        let signal = wait_for_stop_signal().await;
+        tracing::info!(signal, "stopping: no new jobs; finishing running ones");
+        service.shutdown().await;
+        0
+    })
+}
+
+async fn wait_for_stop_signal() -> &'static str {
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut terminate = match signal(SignalKind::terminate()) {
+        Ok(stream) => stream,
+        Err(error) => {
+            tracing::warn!(%error, "cannot watch SIGTERM; only Ctrl-C stops the service");
+            let _ = tokio::signal::ctrl_c().await;
+            return "SIGINT";
+        }
+    };
+    tokio::select! {
+        _ = terminate.recv() => "SIGTERM",
+        _ = tokio::signal::ctrl_c() => "SIGINT",
+    }
+}
+
+fn init_logging(format: LogFormat) {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_writer(std::io::stderr);
+    let installed = match format {
+        LogFormat::Text => builder.try_init(),
+        // Span fields (the job id) are on every line under "span".
+        LogFormat::Json => builder
+            .json()
+            .with_current_span(true)
+            .with_span_list(false)
+            .try_init(),
+    };
+    if installed.is_err() {
+        tracing::debug!("a log subscriber was already installed");
+    }
 }

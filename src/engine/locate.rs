@@ -1,0 +1,284 @@
+//! Finds the rotating object without tracking: the region a spinning object sweeps flickers
+//! over time while the static background does not. Over a turn, the temporal spread of a
+//! pixel depends only on its radius in the object's plane, so the swept region's second
+//! moments give the object's ellipse (centre, axis ratio, orientation) at any speed.
+
+use nalgebra::Matrix2;
+
+use super::fit::normalise_orientation;
+use super::image::{Frame, Plane};
+use super::rectify::Rectification;
+use super::stats::quantile;
+use super::types::EllipseParams;
+
+/// Per-pixel temporal standard deviation of luma and colour (the root of the summed channel
+/// variances) over an even sample of at most `max_samples` frames.
+pub fn temporal_spread(frames: &[Frame], max_samples: usize) -> Plane {
+    let (w, h) = (frames[0].width(), frames[0].height());
+    let step = (frames.len() / max_samples.max(1)).max(1);
+    let sampled: Vec<&Frame> = frames.iter().step_by(step).collect();
+    let n = sampled.len() as f32;
+    let mut sums = [
+        vec![0.0f32; w * h],
+        vec![0.0f32; w * h],
+        vec![0.0f32; w * h],
+    ];
+    let mut sum_sq = vec![0.0f32; w * h];
+    for frame in &sampled {
+        for (channel, plane) in [&frame.gray, &frame.chroma[0], &frame.chroma[1]]
+            .into_iter()
+            .enumerate()
+        {
+            for (i, v) in plane.data.iter().enumerate() {
+                sums[channel][i] += v;
+                sum_sq[i] += v * v;
+            }
+        }
+    }
+    let data = (0..w * h)
+        .map(|i| {
+            let mean_sq: f32 = sums.iter().map(|s| (s[i] / n).powi(2)).sum();
+            (sum_sq[i] / n - mean_sq).max(0.0).sqrt()
+        })
+        .collect();
+    Plane {
+        width: w,
+        height: h,
+        data,
+    }
+}
+
+/// Otsu's threshold of a set of values (maximises the between-class variance).
+fn otsu_threshold(values: &[f32]) -> f32 {
+    let max = values.iter().copied().fold(0.0f32, f32::max);
+    if max <= 0.0 {
+        return 0.0;
+    }
+    const BINS: usize = 256;
+    let mut histogram = [0usize; BINS];
+    for v in values {
+        let bin = ((v / max) * (BINS - 1) as f32) as usize;
+        histogram[bin.min(BINS - 1)] += 1;
+    }
+    let total = values.len() as f64;
+    let sum_all: f64 = histogram
+        .iter()
+        .enumerate()
+        .map(|(i, c)| i as f64 * *c as f64)
+        .sum();
+    let (mut weight_low, mut sum_low) = (0.0f64, 0.0f64);
+    let (mut best, mut best_bin) = (0.0f64, 0usize);
+    for (i, count) in histogram.iter().enumerate() {
+        weight_low += *count as f64;
+        if weight_low == 0.0 {
+            continue;
+        }
+        let weight_high = total - weight_low;
+        if weight_high == 0.0 {
+            break;
+        }
+        sum_low += i as f64 * *count as f64;
+        let mean_low = sum_low / weight_low;
+        let mean_high = (sum_all - sum_low) / weight_high;
+        let between = weight_low * weight_high * (mean_low - mean_high).powi(2);
+        if between > best {
+            best = between;
+            best_bin = i;
+        }
+    }
+    (best_bin as f32 + 0.5) / (BINS - 1) as f32 * max
+}
+
+/// The largest 4-connected component of a mask, as pixel indices.
+fn largest_component(mask: &[bool], width: usize, height: usize) -> Vec<usize> {
+    let mut label = vec![false; mask.len()];
+    let mut best: Vec<usize> = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..mask.len() {
+        if !mask[start] || label[start] {
+            continue;
+        }
+        let mut component = Vec::new();
+        label[start] = true;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            component.push(i);
+            let (x, y) = (i % width, i / width);
+            let neighbours = [
+                (x > 0).then(|| i - 1),
+                (x + 1 < width).then(|| i + 1),
+                (y > 0).then(|| i - width),
+                (y + 1 < height).then(|| i + width),
+            ];
+            for n in neighbours.into_iter().flatten() {
+                if mask[n] && !label[n] {
+                    label[n] = true;
+                    stack.push(n);
+                }
+            }
+        }
+        if component.len() > best.len() {
+            best = component;
+        }
+    }
+    best
+}
+
+/// What the swept region says about the object.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SweptRegion {
+    pub ellipse: EllipseParams,
+    /// Fraction of the picture the region covers.
+    pub area_fraction: f64,
+    /// Mean temporal spread inside the region over the mean outside (texture/motion contrast).
+    pub contrast: f64,
+}
+
+/// Locates the swept region's ellipse.
+pub fn swept_region(frames: &[Frame]) -> Option<SweptRegion> {
+    if frames.len() < 3 {
+        return None;
+    }
+    let spread = temporal_spread(frames, 48);
+    let (w, h) = (spread.width, spread.height);
+    let threshold = otsu_threshold(&spread.data);
+    let mask: Vec<bool> = spread.data.iter().map(|v| *v > threshold).collect();
+    let mut region = largest_component(&mask, w, h);
+    if region.len() < 64 {
+        return None;
+    }
+    // Moments, then trim pixels far outside the ellipse they imply (a hand, a shadow) and
+    // measure again.
+    let mut ellipse = None;
+    for _ in 0..3 {
+        let moments = region_moments(&region, w)?;
+        let rect = Rectification::from_ellipse(&moments);
+        let radii: Vec<f64> = region
+            .iter()
+            .map(|&i| {
+                let (u, v) = rect.to_plane((i % w) as f64, (i / w) as f64);
+                u.hypot(v)
+            })
+            .collect();
+        let outer = quantile(&radii, 0.97)?;
+        let kept: Vec<usize> = region
+            .iter()
+            .zip(&radii)
+            .filter(|(_, r)| **r <= outer * 1.05)
+            .map(|(i, _)| *i)
+            .collect();
+        ellipse = Some(EllipseParams {
+            a: outer,
+            b: outer * rect.ratio,
+            ..moments
+        });
+        if kept.len() == region.len() {
+            break;
+        }
+        region = kept;
+    }
+    let ellipse = ellipse?;
+    let inside: f64 =
+        region.iter().map(|&i| spread.data[i] as f64).sum::<f64>() / region.len() as f64;
+    let outside_count = (w * h - region.len()).max(1);
+    let outside = (spread.data.iter().map(|v| *v as f64).sum::<f64>()
+        - inside * region.len() as f64)
+        / outside_count as f64;
+    Some(SweptRegion {
+        ellipse,
+        area_fraction: region.len() as f64 / (w * h) as f64,
+        contrast: inside / outside.max(1e-6),
+    })
+}
+
+/// Centre, orientation and axis ratio of a pixel set from its second moments (the axes are
+/// those of a uniformly filled ellipse with the same moments).
+fn region_moments(region: &[usize], width: usize) -> Option<EllipseParams> {
+    let n = region.len() as f64;
+    if n < 5.0 {
+        return None;
+    }
+    let (mut sx, mut sy) = (0.0, 0.0);
+    for &i in region {
+        sx += (i % width) as f64;
+        sy += (i / width) as f64;
+    }
+    let (cx, cy) = (sx / n, sy / n);
+    let (mut xx, mut xy, mut yy) = (0.0, 0.0, 0.0);
+    for &i in region {
+        let dx = (i % width) as f64 - cx;
+        let dy = (i / width) as f64 - cy;
+        xx += dx * dx;
+        xy += dx * dy;
+        yy += dy * dy;
+    }
+    let covariance = Matrix2::new(xx / n, xy / n, xy / n, yy / n);
+    let eigen = covariance.symmetric_eigen();
+    let (major, minor) = if eigen.eigenvalues[0] >= eigen.eigenvalues[1] {
+        (0, 1)
+    } else {
+        (1, 0)
+    };
+    let direction = eigen.eigenvectors.column(major);
+    let a = 2.0 * eigen.eigenvalues[major].max(0.0).sqrt();
+    let b = 2.0 * eigen.eigenvalues[minor].max(0.0).sqrt();
+    (a > 0.0 && b > 0.0).then(|| EllipseParams {
+        cx,
+        cy,
+        a,
+        b,
+        theta: normalise_orientation(direction[1].atan2(direction[0])),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn otsu_splits_two_clusters() {
+        let mut values = vec![1.0f32; 500];
+        values.extend(vec![40.0f32; 200]);
+        let t = otsu_threshold(&values);
+        assert!(t > 1.0 && t < 40.0, "{t}");
+    }
+
+    #[test]
+    fn moments_of_a_filled_tilted_ellipse() {
+        let (w, h) = (200usize, 160usize);
+        let truth = EllipseParams {
+            cx: 97.0,
+            cy: 83.0,
+            a: 60.0,
+            b: 30.0,
+            theta: 0.5,
+        };
+        let rect = Rectification::from_ellipse(&truth);
+        let region: Vec<usize> = (0..w * h)
+            .filter(|&i| {
+                let (u, v) = rect.to_plane((i % w) as f64, (i / w) as f64);
+                u.hypot(v) <= 60.0
+            })
+            .collect();
+        let e = region_moments(&region, w).unwrap();
+        assert!((e.cx - 97.0).abs() < 0.1 && (e.cy - 83.0).abs() < 0.1);
+        assert!(
+            (e.a - 60.0).abs() < 0.8 && (e.b - 30.0).abs() < 0.8,
+            "{e:?}"
+        );
+        assert!((e.theta - 0.5).abs() < 0.01);
+    }
+
+    #[test]
+    fn largest_component_ignores_specks() {
+        let (w, h) = (10, 10);
+        let mut mask = vec![false; w * h];
+        for y in 2..6 {
+            for x in 2..6 {
+                mask[y * w + x] = true;
+            }
+        }
+        mask[9 * w + 9] = true;
+        assert_eq!(largest_component(&mask, w, h).len(), 16);
+    }
+}

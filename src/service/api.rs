@@ -1,0 +1,642 @@
+//! Routes and handlers. [`endpoints`] is the single list of routes: the router is built from
+//! it and the OpenAPI test compares it with `openapi.yaml`.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use axum::body::Body;
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{
+    DefaultBodyLimit, FromRequest, MatchedPath, Multipart, Path, Query, Request, State,
+};
+use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{MethodRouter, get, post};
+use axum::{Json, Router};
+use futures_util::StreamExt;
+use serde_json::{Value, json};
+use tokio::sync::Semaphore;
+use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use tower_http::trace::TraceLayer;
+use uuid::Uuid;
+
+use super::config::Config;
+use super::error::ApiError;
+use super::files::{DataDir, clip_file_name};
+use super::job::{JobRecord, JobStatus, timestamp_now};
+use super::metrics::{Gauges, Metrics};
+use super::queue::JobQueue;
+use super::store::{CancelOutcome, NewJob, Store};
+use super::upload::{self, Upload};
+use super::worker::WorkerBoard;
+use crate::engine::{ClipInfo, EngineError};
+
+/// Shared by every handler. Cheap to clone.
+#[derive(Clone)]
+pub struct AppState {
+    inner: Arc<Shared>,
+}
+
+struct Shared {
+    config: Config,
+    data: DataDir,
+    store: Arc<Store>,
+    queue: Arc<JobQueue>,
+    board: Arc<WorkerBoard>,
+    metrics: Arc<Metrics>,
+    accepting: AtomicBool,
+    /// Probing decodes the clip: at most one probe per core at a time.
+    probe_permits: Semaphore,
+}
+
+impl AppState {
+    pub(super) fn new(
+        config: Config,
+        data: DataDir,
+        store: Arc<Store>,
+        queue: Arc<JobQueue>,
+        board: Arc<WorkerBoard>,
+        metrics: Arc<Metrics>,
+    ) -> Self {
+        let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
+        Self {
+            inner: Arc::new(Shared {
+                config,
+                data,
+                store,
+                queue,
+                board,
+                metrics,
+                accepting: AtomicBool::new(true),
+                probe_permits: Semaphore::new(cores),
+            }),
+        }
+    }
+
+    pub fn config(&self) -> &Config {
+        &self.inner.config
+    }
+
+    /// The data directory (per-job artifacts live in `data_dir().job_dir(id)`).
+    pub fn data_dir(&self) -> &DataDir {
+        &self.inner.data
+    }
+
+    /// Looks a job up (for routes of other areas that serve per-job artifacts).
+    pub async fn job(&self, id: Uuid) -> Result<Option<JobRecord>, ApiError> {
+        let store = Arc::clone(&self.inner.store);
+        blocking(move || store.get(id))
+            .await?
+            .map_err(ApiError::from)
+    }
+
+    /// From now on uploads get 503 `shutting_down`.
+    pub(super) fn stop_accepting(&self) {
+        self.inner.accepting.store(false, Ordering::SeqCst);
+    }
+}
+
+/// One route: method, path template (axum and OpenAPI share the `{param}` syntax), handler.
+pub struct Endpoint {
+    pub method: Method,
+    pub path: &'static str,
+    pub handler: MethodRouter<AppState>,
+}
+
+impl Endpoint {
+    fn new(method: Method, path: &'static str, handler: MethodRouter<AppState>) -> Self {
+        Self {
+            method,
+            path,
+            handler,
+        }
+    }
+}
+
+/// Every route of the service. Other areas add theirs here, one `list.extend(...)` line each,
+/// with handlers written as `MethodRouter<AppState>` (stateless handlers fit as they are).
+pub fn endpoints(config: &Config) -> Vec<Endpoint> {
+    let upload_limit =
+        usize::try_from(upload::body_limit(config.max_upload_bytes)).unwrap_or(usize::MAX);
+    let mut list = vec![
+        Endpoint::new(
+            Method::POST,
+            "/v1/jobs",
+            post(create_job).layer(DefaultBodyLimit::max(upload_limit)),
+        ),
+        Endpoint::new(Method::GET, "/v1/jobs", get(list_jobs)),
+        Endpoint::new(Method::GET, "/v1/jobs/{id}", get(get_job)),
+        Endpoint::new(Method::POST, "/v1/jobs/{id}/cancel", post(cancel_job)),
+        Endpoint::new(
+            Method::GET,
+            "/v1/jobs/{id}/diagnostics",
+            get(job_diagnostics),
+        ),
+        Endpoint::new(Method::GET, "/healthz", get(healthz)),
+        Endpoint::new(Method::GET, "/readyz", get(readyz)),
+        Endpoint::new(Method::GET, "/metrics", get(metrics)),
+    ];
+    list.extend(super::pictures::endpoints());
+    list.extend(super::dashboard::endpoints());
+    list
+}
+
+/// The `(method, path)` of every route, as the OpenAPI file must list them.
+pub fn route_list() -> Vec<(Method, &'static str)> {
+    endpoints(&Config::new(".", "127.0.0.1:0"))
+        .into_iter()
+        .map(|e| (e.method, e.path))
+        .chain(crate::guidance::http::route_list())
+        .collect()
+}
+
+/// The whole HTTP application: every endpoint, JSON 404/405 fallbacks, request metrics,
+/// request ids and request tracing.
+pub fn app(state: AppState) -> Router {
+    let mut router = Router::new();
+    for endpoint in endpoints(state.config()) {
+        router = router.route(endpoint.path, endpoint.handler);
+    }
+    router = router.merge(crate::guidance::http::router());
+    router
+        .fallback(route_not_found)
+        .method_not_allowed_fallback(method_not_allowed)
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            record_request,
+        ))
+        .layer(PropagateRequestIdLayer::x_request_id())
+        .layer(TraceLayer::new_for_http())
+        .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid))
+        .with_state(state)
+}
+
+async fn route_not_found() -> ApiError {
+    ApiError::RouteNotFound
+}
+
+async fn method_not_allowed() -> ApiError {
+    ApiError::MethodNotAllowed
+}
+
+async fn record_request(State(state): State<AppState>, request: Request, next: Next) -> Response {
+    let route = request
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or_else(|| "unmatched".to_owned(), |m| m.as_str().to_owned());
+    let method = match *request.method() {
+        Method::GET
+        | Method::POST
+        | Method::PUT
+        | Method::DELETE
+        | Method::HEAD
+        | Method::PATCH
+        | Method::OPTIONS => request.method().as_str().to_owned(),
+        _ => "other".to_owned(),
+    };
+    let started = Instant::now();
+    let response = next.run(request).await;
+    state.inner.metrics.record_request(
+        &route,
+        &method,
+        response.status().as_u16(),
+        started.elapsed(),
+    );
+    response
+}
+
+/// Runs blocking work (SQLite, file moves, probing) off the async runtime's threads.
+async fn blocking<R: Send + 'static>(
+    work: impl FnOnce() -> R + Send + 'static,
+) -> Result<R, ApiError> {
+    tokio::task::spawn_blocking(work)
+        .await
+        .map_err(|e| ApiError::Internal(format!("a blocking task failed: {e}")))
+}
+
+pub(super) fn parse_job_id(text: &str) -> Result<Uuid, ApiError> {
+    Uuid::parse_str(text).map_err(|_| ApiError::JobNotFound)
+}
+
+fn job_response(status: StatusCode, job: &JobRecord) -> Response {
+    let mut response = (status, Json(job.to_json())).into_response();
+    if let Ok(etag) = HeaderValue::from_str(&job.etag()) {
+        response.headers_mut().insert(header::ETAG, etag);
+    }
+    response
+}
+
+// ---------------------------------------------------------------- POST /v1/jobs
+
+async fn create_job(State(state): State<AppState>, request: Request) -> Response {
+    match receive_job(&state, request).await {
+        Ok(response) => response,
+        Err(error) => {
+            state.inner.metrics.record_rejection(error.code());
+            error.into_response()
+        }
+    }
+}
+
+const IDEMPOTENCY_KEY: &str = "idempotency-key";
+
+async fn receive_job(state: &AppState, request: Request) -> Result<Response, ApiError> {
+    let shared = &state.inner;
+    let max_video = shared.config.max_upload_bytes;
+    let (parts, body) = request.into_parts();
+    if !shared.accepting.load(Ordering::SeqCst) {
+        return Err(drained(body, max_video, ApiError::ShuttingDown).await);
+    }
+    let key = match idempotency_key(&parts.headers) {
+        Ok(key) => key,
+        Err(error) => return Err(drained(body, max_video, error).await),
+    };
+    let declared_length = parts
+        .headers
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<u64>().ok());
+    if declared_length.is_some_and(|length| length > upload::body_limit(max_video)) {
+        return Err(ApiError::UploadTooLarge { limit: max_video });
+    }
+    // Refuse early while full (the authoritative check is the reservation below).
+    if shared.queue.is_full() {
+        return Err(drained(body, max_video, queue_full(state)).await);
+    }
+    let multipart = Multipart::from_request(Request::from_parts(parts, body), state)
+        .await
+        .map_err(|rejection| ApiError::BadMultipart(rejection.body_text()))?;
+    let upload = upload::receive(multipart, &shared.data.tmp(), max_video).await?;
+
+    if let Some(key) = &key
+        && let Some(existing) = find_by_key(state, key).await?
+    {
+        return replay(&existing, &upload.fingerprint);
+    }
+
+    let clip_info = probe(state, &upload).await?;
+    upload.metadata.check_against_clip(&clip_info)?;
+
+    let Some(reservation) = shared.queue.try_reserve() else {
+        return Err(queue_full(state));
+    };
+    let id = Uuid::now_v7();
+    let clip_file = clip_file_name(upload.filename.as_deref());
+    let new_job = NewJob {
+        id,
+        created_at: timestamp_now(),
+        idempotency_key: key.clone(),
+        request_fingerprint: upload.fingerprint.clone(),
+        upload_filename: upload.filename.clone(),
+        upload_bytes: upload.bytes,
+        clip_file: clip_file.clone(),
+        clip_info: serde_json::to_value(&clip_info)
+            .map_err(|e| ApiError::Internal(format!("serialising clip info: {e}")))?,
+        metadata: upload.metadata.to_json(),
+    };
+    let data = shared.data.clone();
+    let store = Arc::clone(&shared.store);
+    let temp = upload.clip;
+    let stored = blocking(move || {
+        if let Err(error) = data.persist_clip(temp.path(), id, &clip_file) {
+            data.discard_job(id);
+            return Err(ApiError::Internal(format!("storing the clip: {error}")));
+        }
+        temp.release();
+        match store.insert(&new_job) {
+            Ok(Some(job)) => Ok(Some(job)),
+            Ok(None) => {
+                data.discard_job(id);
+                Ok(None)
+            }
+            Err(error) => {
+                data.discard_job(id);
+                Err(ApiError::from(error))
+            }
+        }
+    })
+    .await??;
+    let Some(job) = stored else {
+        // A concurrent request with the same key stored its job first.
+        drop(reservation);
+        let key = key.expect("only keyed inserts conflict");
+        let existing = find_by_key(state, &key).await?.ok_or_else(|| {
+            ApiError::Internal("an idempotency key conflict without a job".into())
+        })?;
+        return replay(&existing, &upload.fingerprint);
+    };
+    reservation.commit(id);
+    tracing::info!(job_id = %id, bytes = upload.bytes, "job accepted");
+    let mut response = job_response(StatusCode::ACCEPTED, &job);
+    if let Ok(location) = HeaderValue::from_str(&job.location()) {
+        response.headers_mut().insert(header::LOCATION, location);
+    }
+    Ok(response)
+}
+
+fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, ApiError> {
+    let Some(value) = headers.get(IDEMPOTENCY_KEY) else {
+        return Ok(None);
+    };
+    let text = value
+        .to_str()
+        .map_err(|_| ApiError::InvalidIdempotencyKey("must be visible ASCII".into()))?
+        .trim();
+    if text.is_empty() || text.len() > 255 || !text.bytes().all(|b| b.is_ascii_graphic()) {
+        return Err(ApiError::InvalidIdempotencyKey(
+            "must be 1–255 visible ASCII characters".into(),
+        ));
+    }
+    Ok(Some(text.to_owned()))
+}
+
+async fn find_by_key(state: &AppState, key: &str) -> Result<Option<JobRecord>, ApiError> {
+    let store = Arc::clone(&state.inner.store);
+    let key = key.to_owned();
+    blocking(move || store.find_by_idempotency_key(&key))
+        .await?
+        .map_err(ApiError::from)
+}
+
+/// The answer to a retried upload: the job the first attempt created.
+fn replay(existing: &JobRecord, fingerprint: &str) -> Result<Response, ApiError> {
+    if existing.request_fingerprint != fingerprint {
+        return Err(ApiError::IdempotencyKeyReused);
+    }
+    let mut response = job_response(StatusCode::ACCEPTED, existing);
+    let headers = response.headers_mut();
+    if let Ok(location) = HeaderValue::from_str(&existing.location()) {
+        headers.insert(header::LOCATION, location);
+    }
+    headers.insert("idempotent-replayed", HeaderValue::from_static("true"));
+    Ok(response)
+}
+
+async fn probe(state: &AppState, upload: &Upload) -> Result<ClipInfo, ApiError> {
+    if upload.bytes == 0 {
+        return Err(ApiError::BadClip(EngineError::EmptyFile));
+    }
+    let _permit = state
+        .inner
+        .probe_permits
+        .acquire()
+        .await
+        .map_err(|_| ApiError::ShuttingDown)?;
+    let path = upload.clip.path().to_owned();
+    let limits = state.inner.config.limits;
+    blocking(move || crate::engine::decode::probe(&path, &limits))
+        .await?
+        .map_err(ApiError::BadClip)
+}
+
+fn queue_full(state: &AppState) -> ApiError {
+    let shared = &state.inner;
+    // Roughly when a slot frees up: the queue ahead shared among the workers.
+    let workers = shared.config.workers;
+    let retry_after = if workers == 0 {
+        Duration::from_secs(60)
+    } else {
+        let waiting = shared.queue.depth() as f64 + 1.0;
+        let seconds = waiting * shared.metrics.mean_job_duration().as_secs_f64() / workers as f64;
+        Duration::from_secs_f64(seconds.clamp(1.0, 120.0).ceil())
+    };
+    ApiError::QueueFull { retry_after }
+}
+
+/// Reads and drops a request body that is being refused, within limits, so the client reads
+/// the error instead of a reset connection; then hands back the error.
+async fn drained(body: Body, max_video: u64, error: ApiError) -> ApiError {
+    let budget = upload::body_limit(max_video);
+    let started = Instant::now();
+    let mut read = 0u64;
+    let mut stream = body.into_data_stream();
+    while read <= budget && started.elapsed() < Duration::from_secs(10) {
+        match tokio::time::timeout(Duration::from_secs(5), stream.next()).await {
+            Ok(Some(Ok(chunk))) => read += chunk.len() as u64,
+            _ => break,
+        }
+    }
+    error
+}
+
+// ---------------------------------------------------------------- GET /v1/jobs/{id}
+
+async fn get_job(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
+    let id = parse_job_id(&id)?;
+    let job = state.job(id).await?.ok_or(ApiError::JobNotFound)?;
+    let etag = job.etag();
+    if if_none_match(&headers, &etag) {
+        let mut response = StatusCode::NOT_MODIFIED.into_response();
+        if let Ok(value) = HeaderValue::from_str(&etag) {
+            response.headers_mut().insert(header::ETAG, value);
+        }
+        return Ok(response);
+    }
+    Ok(job_response(StatusCode::OK, &job))
+}
+
+/// True when the client's `If-None-Match` already names this representation (weak compare).
+pub(super) fn if_none_match(headers: &HeaderMap, etag: &str) -> bool {
+    headers
+        .get_all(header::IF_NONE_MATCH)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(','))
+        .map(|tag| tag.trim().trim_start_matches("W/"))
+        .any(|tag| tag == "*" || tag == etag)
+}
+
+// ---------------------------------------------------------------- GET /v1/jobs
+
+const DEFAULT_PAGE: usize = 20;
+const MAX_PAGE: usize = 100;
+
+async fn list_jobs(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    query: Result<Query<Vec<(String, String)>>, QueryRejection>,
+) -> Result<Response, ApiError> {
+    let Query(pairs) = query.map_err(|rejection| ApiError::InvalidQuery {
+        param: "query".into(),
+        message: rejection.body_text(),
+    })?;
+    let mut limit = DEFAULT_PAGE;
+    let mut cursor = None;
+    let mut statuses = Vec::new();
+    for (name, value) in pairs {
+        let bad = |message: String| ApiError::InvalidQuery {
+            param: name.clone(),
+            message,
+        };
+        match name.as_str() {
+            "limit" => {
+                limit = value
+                    .parse::<usize>()
+                    .ok()
+                    .filter(|n| (1..=MAX_PAGE).contains(n))
+                    .ok_or_else(|| bad(format!("must be a whole number from 1 to {MAX_PAGE}")))?;
+            }
+            "cursor" => {
+                cursor = Some(
+                    value
+                        .parse::<i64>()
+                        .ok()
+                        .filter(|n| *n > 0)
+                        .ok_or_else(|| bad("is not a cursor this service handed out".into()))?,
+                );
+            }
+            "status" => {
+                for part in value.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+                    let status: JobStatus = part.parse().map_err(bad)?;
+                    if !statuses.contains(&status) {
+                        statuses.push(status);
+                    }
+                }
+            }
+            _ => {
+                return Err(bad(
+                    "unknown parameter; expected limit, cursor or status".into()
+                ));
+            }
+        }
+    }
+    let store = Arc::clone(&state.inner.store);
+    let mut jobs = blocking(move || store.list(&statuses, cursor, limit + 1)).await??;
+    let next_cursor = if jobs.len() > limit {
+        jobs.truncate(limit);
+        jobs.last().map(|job| job.seq.to_string())
+    } else {
+        None
+    };
+    // Polling clients (the dashboard) send the ETag back and get an empty 304 while nothing on
+    // the page changed; the page's content follows from its jobs' ids and revisions.
+    let etag = list_etag(&jobs, next_cursor.as_deref());
+    let mut response = if if_none_match(&headers, &etag) {
+        StatusCode::NOT_MODIFIED.into_response()
+    } else {
+        let jobs: Vec<Value> = jobs.iter().map(JobRecord::to_json).collect();
+        Json(json!({"jobs": jobs, "next_cursor": next_cursor})).into_response()
+    };
+    let headers = response.headers_mut();
+    if let Ok(value) = HeaderValue::from_str(&etag) {
+        headers.insert(header::ETAG, value);
+    }
+    headers.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
+    Ok(response)
+}
+
+fn list_etag(jobs: &[JobRecord], next_cursor: Option<&str>) -> String {
+    use std::hash::{DefaultHasher, Hash, Hasher};
+    let mut hasher = DefaultHasher::new();
+    for job in jobs {
+        job.id.hash(&mut hasher);
+        job.revision.hash(&mut hasher);
+    }
+    next_cursor.hash(&mut hasher);
+    format!("\"jobs-{}-{:016x}\"", jobs.len(), hasher.finish())
+}
+
+// ---------------------------------------------------------------- POST /v1/jobs/{id}/cancel
+
+async fn cancel_job(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
+    let id = parse_job_id(&id)?;
+    let store = Arc::clone(&state.inner.store);
+    let outcome = blocking(move || store.cancel(id, &timestamp_now())).await??;
+    match outcome {
+        CancelOutcome::Canceled(job) => {
+            state.inner.queue.remove(id);
+            tracing::info!(job_id = %id, "canceled while queued");
+            Ok(job_response(StatusCode::OK, &job))
+        }
+        CancelOutcome::Requested(job) => {
+            state.inner.board.request_cancel(id);
+            tracing::info!(job_id = %id, "cancel requested while running");
+            Ok(job_response(StatusCode::ACCEPTED, &job))
+        }
+        CancelOutcome::AlreadyFinished(job) => Err(ApiError::JobAlreadyFinished(job.status)),
+        CancelOutcome::NotFound => Err(ApiError::JobNotFound),
+    }
+}
+
+// ---------------------------------------------------------------- GET /v1/jobs/{id}/diagnostics
+
+async fn job_diagnostics(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
+    let id = parse_job_id(&id)?;
+    let store = Arc::clone(&state.inner.store);
+    let (status, diagnostics) = blocking(move || store.diagnostics(id))
+        .await??
+        .ok_or(ApiError::JobNotFound)?;
+    match (status, diagnostics) {
+        (JobStatus::Succeeded, Some(mut document)) => {
+            document["job_id"] = json!(id);
+            Ok(Json(document).into_response())
+        }
+        (JobStatus::Queued | JobStatus::Running, _) => Err(ApiError::JobNotFinished(status)),
+        (status, _) => Err(ApiError::NoDiagnostics(status)),
+    }
+}
+
+// ---------------------------------------------------------------- health, readiness, metrics
+
+async fn healthz() -> Json<Value> {
+    Json(json!({"status": "ok"}))
+}
+
+async fn readyz(State(state): State<AppState>) -> Response {
+    let shared = &state.inner;
+    let store = Arc::clone(&shared.store);
+    let database = match blocking(move || store.check_writable(&timestamp_now())).await {
+        Ok(Ok(())) => Ok(()),
+        Ok(Err(error)) => Err(error.to_string()),
+        Err(error) => Err(error.message()),
+    };
+    let configured = shared.config.workers;
+    let alive = shared.board.alive();
+    let accepting = shared.accepting.load(Ordering::SeqCst);
+    let ready = database.is_ok() && alive == configured && accepting;
+    let body = json!({
+        "status": if ready { "ready" } else { "not_ready" },
+        "checks": {
+            "database": match &database { Ok(()) => "ok".to_owned(), Err(e) => e.clone() },
+            "workers": {"configured": configured, "alive": alive},
+            "accepting_jobs": accepting,
+        },
+    });
+    let status = if ready {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    (status, Json(body)).into_response()
+}
+
+async fn metrics(State(state): State<AppState>) -> Response {
+    let shared = &state.inner;
+    let text = shared.metrics.render(&Gauges {
+        queue_depth: shared.queue.depth(),
+        queue_capacity: shared.queue.capacity(),
+        jobs_running: shared.board.running(),
+        workers_configured: shared.config.workers,
+        workers_alive: shared.board.alive(),
+    });
+    (
+        [(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("text/plain; version=0.0.4; charset=utf-8"),
+        )],
+        text,
+    )
+        .into_response()
+}

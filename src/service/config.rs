@@ -1,0 +1,150 @@
+//! `spinrate serve` configuration: flags with environment-variable fallbacks, validated once
+//! into a [`Config`] the rest of the service trusts.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use crate::engine::DecodeLimits;
+
+/// Log line format on stderr.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogFormat {
+    Text,
+    Json,
+}
+
+/// `spinrate serve` flags. Every flag can also be set by the environment variable named in
+/// its help; a flag wins over the variable.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ServeArgs {
+    /// Address to listen on. Port 0 picks a free port; the first line on stdout is always
+    /// `listening on ADDR` with the real address.
+    #[arg(long, env = "SPINRATE_LISTEN", default_value = "127.0.0.1:8080")]
+    pub listen: String,
+
+    /// Directory holding the SQLite database, uploaded clips and per-job artifacts.
+    #[arg(long, env = "SPINRATE_DATA_DIR", default_value = "./data")]
+    pub data_dir: PathBuf,
+
+    /// Measurement worker threads [default: number of CPU cores]. 0 accepts and stores jobs
+    /// without running them (ingest-only), e.g. while the machine is being serviced.
+    #[arg(long, env = "SPINRATE_WORKERS")]
+    pub workers: Option<usize>,
+
+    /// Jobs that may wait for a worker; uploads beyond it get 503 with Retry-After.
+    #[arg(long, env = "SPINRATE_QUEUE_CAPACITY", default_value_t = DEFAULT_QUEUE_CAPACITY)]
+    pub queue_capacity: usize,
+
+    /// Largest accepted video part, in bytes; bigger uploads get 413.
+    #[arg(long, env = "SPINRATE_MAX_UPLOAD_BYTES", default_value_t = DEFAULT_MAX_UPLOAD_BYTES)]
+    pub max_upload_bytes: u64,
+
+    /// Wall-clock limit for one measurement, in seconds; past it the job fails with
+    /// `job_timeout`.
+    #[arg(long, env = "SPINRATE_JOB_TIMEOUT_SECS", default_value_t = DEFAULT_JOB_TIMEOUT_SECS)]
+    pub job_timeout_secs: f64,
+
+    /// On SIGTERM/SIGINT, how long running jobs may take to finish before they are stopped
+    /// and put back in the queue for the next start, in seconds.
+    #[arg(long, env = "SPINRATE_SHUTDOWN_GRACE_SECS", default_value_t = DEFAULT_SHUTDOWN_GRACE_SECS)]
+    pub shutdown_grace_secs: f64,
+
+    /// Longest accepted clip, in seconds.
+    #[arg(long, env = "SPINRATE_MAX_CLIP_SECONDS", default_value_t = DecodeLimits::default().max_duration_s)]
+    pub max_clip_seconds: f64,
+
+    /// Most frames in an accepted clip.
+    #[arg(long, env = "SPINRATE_MAX_FRAMES", default_value_t = DecodeLimits::default().max_frames)]
+    pub max_frames: usize,
+
+    /// Largest accepted picture, width × height in pixels.
+    #[arg(long, env = "SPINRATE_MAX_PIXELS", default_value_t = DecodeLimits::default().max_pixels)]
+    pub max_pixels: u64,
+
+    /// Log format on stderr (the level comes from RUST_LOG, default `info`).
+    #[arg(long, env = "SPINRATE_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
+    pub log_format: LogFormat,
+}
+
+/// The validated configuration.
+#[derive(Debug, Clone)]
+pub struct Config {
+    pub listen: String,
+    pub data_dir: PathBuf,
+    pub workers: usize,
+    pub queue_capacity: usize,
+    pub max_upload_bytes: u64,
+    pub job_timeout: Duration,
+    pub shutdown_grace: Duration,
+    pub limits: DecodeLimits,
+    pub log_format: LogFormat,
+}
+
+impl Config {
+    /// Checks the flags; the message names the offending flag.
+    pub fn parse(args: ServeArgs) -> Result<Self, String> {
+        let seconds = |value: f64, flag: &str| -> Result<Duration, String> {
+            if value.is_finite() && value > 0.0 && value <= 7.0 * 24.0 * 3600.0 {
+                Ok(Duration::from_secs_f64(value))
+            } else {
+                Err(format!(
+                    "--{flag} {value} must be a positive number of seconds (at most a week)"
+                ))
+            }
+        };
+        if args.queue_capacity == 0 {
+            return Err("--queue-capacity must be at least 1".into());
+        }
+        if args.max_upload_bytes == 0 {
+            return Err("--max-upload-bytes must be at least 1".into());
+        }
+        if args.max_frames == 0 {
+            return Err("--max-frames must be at least 1".into());
+        }
+        if args.max_pixels == 0 {
+            return Err("--max-pixels must be at least 1".into());
+        }
+        let max_clip = seconds(args.max_clip_seconds, "max-clip-seconds")?;
+        let workers = args.workers.unwrap_or_else(default_workers);
+        Ok(Self {
+            listen: args.listen,
+            data_dir: args.data_dir,
+            workers,
+            queue_capacity: args.queue_capacity,
+            max_upload_bytes: args.max_upload_bytes,
+            job_timeout: seconds(args.job_timeout_secs, "job-timeout-secs")?,
+            shutdown_grace: seconds(args.shutdown_grace_secs, "shutdown-grace-secs")?,
+            limits: DecodeLimits {
+                max_duration_s: max_clip.as_secs_f64(),
+                max_frames: args.max_frames,
+                max_pixels: args.max_pixels,
+            },
+            log_format: args.log_format,
+        })
+    }
+
+    /// The defaults with another data directory and listen address (what tests start from).
+    /// Unlike the flags, it reads no environment variables.
+    pub fn new(data_dir: impl Into<PathBuf>, listen: &str) -> Self {
+        Self {
+            listen: listen.to_owned(),
+            data_dir: data_dir.into(),
+            workers: default_workers(),
+            queue_capacity: DEFAULT_QUEUE_CAPACITY,
+            max_upload_bytes: DEFAULT_MAX_UPLOAD_BYTES,
+            job_timeout: Duration::from_secs_f64(DEFAULT_JOB_TIMEOUT_SECS),
+            shutdown_grace: Duration::from_secs_f64(DEFAULT_SHUTDOWN_GRACE_SECS),
+            limits: DecodeLimits::default(),
+            log_format: LogFormat::Text,
+        }
+    }
+}
+
+const DEFAULT_QUEUE_CAPACITY: usize = 64;
+const DEFAULT_MAX_UPLOAD_BYTES: u64 = 200 * 1024 * 1024;
+const DEFAULT_JOB_TIMEOUT_SECS: f64 = 300.0;
+const DEFAULT_SHUTDOWN_GRACE_SECS: f64 = 30.0;
+
+fn default_workers() -> usize {
+    std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+}

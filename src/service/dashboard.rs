@@ -1,0 +1,140 @@
+//! The dashboard at `GET /`: one page with its script and style sheet compiled into the
+//! binary (no CDN, no build step, works offline). It is a client of the public API only.
+
+use std::hash::{DefaultHasher, Hash, Hasher};
+use std::sync::OnceLock;
+
+use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+
+use super::api::{Endpoint, if_none_match};
+
+struct Asset {
+    body: &'static str,
+    content_type: &'static str,
+    etag: OnceLock<String>,
+}
+
+impl Asset {
+    const fn new(body: &'static str, content_type: &'static str) -> Self {
+        Self {
+            body,
+            content_type,
+            etag: OnceLock::new(),
+        }
+    }
+
+    fn etag(&self) -> &str {
+        self.etag.get_or_init(|| {
+            let mut hasher = DefaultHasher::new();
+            self.body.hash(&mut hasher);
+            format!("\"{:016x}\"", hasher.finish())
+        })
+    }
+}
+
+static PAGE: Asset = Asset::new(
+    include_str!("dashboard/index.html"),
+    "text/html; charset=utf-8",
+);
+static SCRIPT: Asset = Asset::new(
+    include_str!("dashboard/app.js"),
+    "text/javascript; charset=utf-8",
+);
+static STYLE: Asset = Asset::new(include_str!("dashboard/app.css"), "text/css; charset=utf-8");
+
+/// Only this origin's script, style, pictures and API; nothing inline, no framing.
+const CONTENT_SECURITY_POLICY: &str = "default-src 'none'; script-src 'self'; style-src 'self'; \
+     img-src 'self' data:; connect-src 'self'; base-uri 'none'; form-action 'self'; \
+     frame-ancestors 'none'";
+
+/// The dashboard's routes, for [`super::api::endpoints`].
+pub fn endpoints() -> Vec<Endpoint> {
+    vec![
+        Endpoint {
+            method: Method::GET,
+            path: "/",
+            handler: get(|headers: HeaderMap| async move { serve(&PAGE, &headers) }),
+        },
+        Endpoint {
+            method: Method::GET,
+            path: "/dashboard/app.js",
+            handler: get(|headers: HeaderMap| async move { serve(&SCRIPT, &headers) }),
+        },
+        Endpoint {
+            method: Method::GET,
+            path: "/dashboard/app.css",
+            handler: get(|headers: HeaderMap| async move { serve(&STYLE, &headers) }),
+        },
+    ]
+}
+
+fn serve(asset: &'static Asset, request: &HeaderMap) -> Response {
+    let etag = asset.etag();
+    let mut response = if if_none_match(request, etag) {
+        StatusCode::NOT_MODIFIED.into_response()
+    } else {
+        (
+            [(
+                header::CONTENT_TYPE,
+                HeaderValue::from_static(asset.content_type),
+            )],
+            asset.body,
+        )
+            .into_response()
+    };
+    let headers = response.headers_mut();
+    if let Ok(value) = HeaderValue::from_str(etag) {
+        headers.insert(header::ETAG, value);
+    }
+    // Revalidated on every load (a cheap 304), so a new binary's page is seen at once.
+    headers.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
+    headers.insert(
+        header::X_CONTENT_TYPE_OPTIONS,
+        HeaderValue::from_static("nosniff"),
+    );
+    headers.insert(
+        header::REFERRER_POLICY,
+        HeaderValue::from_static("no-referrer"),
+    );
+    headers.insert(
+        header::CONTENT_SECURITY_POLICY,
+        HeaderValue::from_static(CONTENT_SECURITY_POLICY),
+    );
+    response
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_page_links_only_embedded_assets_and_no_other_origin() {
+        for asset in [&PAGE, &SCRIPT, &STYLE] {
+            assert!(!asset.body.contains("http://") && !asset.body.contains("https://"));
+        }
+        for route in endpoints().iter().map(|e| e.path).filter(|p| *p != "/") {
+            assert!(PAGE.body.contains(route), "the page loads {route}");
+        }
+        assert!(!PAGE.body.contains("<script>"), "no inline script (CSP)");
+        assert!(!PAGE.body.contains("style=\""), "no inline style (CSP)");
+    }
+
+    #[test]
+    fn assets_answer_304_to_their_etag() {
+        let mut request = HeaderMap::new();
+        request.insert(
+            header::IF_NONE_MATCH,
+            HeaderValue::from_str(SCRIPT.etag()).unwrap(),
+        );
+        assert_eq!(serve(&SCRIPT, &request).status(), StatusCode::NOT_MODIFIED);
+        let fresh = serve(&PAGE, &HeaderMap::new());
+        assert_eq!(fresh.status(), StatusCode::OK);
+        assert_eq!(
+            fresh.headers()[header::CONTENT_TYPE],
+            "text/html; charset=utf-8"
+        );
+        assert_ne!(PAGE.etag(), SCRIPT.etag());
+    }
+}

@@ -1,0 +1,220 @@
+//! The HTTP boundary's one error enum: each variant maps to a status and a stable code, sent as
+//! `{"error": {"code", "message", "field"?}}`.
+
+use std::time::Duration;
+
+use axum::Json;
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde_json::json;
+
+use super::job::JobStatus;
+use super::metadata::MetadataError;
+use super::store::StoreError;
+use crate::engine::EngineError;
+
+#[derive(Debug)]
+pub enum ApiError {
+    JobNotFound,
+    RouteNotFound,
+    MethodNotAllowed,
+    InvalidQuery {
+        param: String,
+        message: String,
+    },
+    InvalidIdempotencyKey(String),
+    /// The key was used before with a different clip or metadata.
+    IdempotencyKeyReused,
+    BadMultipart(String),
+    MissingVideo,
+    UnexpectedPart(String),
+    DuplicatePart(String),
+    UploadTooLarge {
+        limit: u64,
+    },
+    MetadataTooLarge {
+        limit: usize,
+    },
+    MetadataNotJson(String),
+    InvalidMetadata {
+        field: String,
+        message: String,
+    },
+    /// The probe refused the clip.
+    BadClip(EngineError),
+    QueueFull {
+        retry_after: Duration,
+    },
+    ShuttingDown,
+    JobAlreadyFinished(JobStatus),
+    JobNotFinished(JobStatus),
+    NoDiagnostics(JobStatus),
+    /// A succeeded job whose diagnostic picture (the file name) could not be drawn.
+    PictureUnavailable(&'static str),
+    /// Details go to the log, not to the client.
+    Internal(String),
+}
+
+impl ApiError {
+    pub fn status(&self) -> StatusCode {
+        match self {
+            Self::JobNotFound
+            | Self::RouteNotFound
+            | Self::NoDiagnostics(_)
+            | Self::PictureUnavailable(_) => StatusCode::NOT_FOUND,
+            Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
+            Self::InvalidQuery { .. }
+            | Self::InvalidIdempotencyKey(_)
+            | Self::BadMultipart(_)
+            | Self::MissingVideo
+            | Self::UnexpectedPart(_)
+            | Self::DuplicatePart(_) => StatusCode::BAD_REQUEST,
+            Self::UploadTooLarge { .. } | Self::MetadataTooLarge { .. } => {
+                StatusCode::PAYLOAD_TOO_LARGE
+            }
+            Self::IdempotencyKeyReused
+            | Self::MetadataNotJson(_)
+            | Self::InvalidMetadata { .. } => StatusCode::UNPROCESSABLE_ENTITY,
+            Self::BadClip(error) => match error {
+                EngineError::NotAVideo(_)
+                | EngineError::NoVideoStream
+                | EngineError::UnsupportedCodec(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                other if other.is_bad_input() => StatusCode::UNPROCESSABLE_ENTITY,
+                _ => StatusCode::INTERNAL_SERVER_ERROR,
+            },
+            Self::QueueFull { .. } | Self::ShuttingDown => StatusCode::SERVICE_UNAVAILABLE,
+            Self::JobAlreadyFinished(_) | Self::JobNotFinished(_) => StatusCode::CONFLICT,
+            Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
+        }
+    }
+
+    /// The stable machine-readable code.
+    pub fn code(&self) -> &'static str {
+        match self {
+            Self::JobNotFound => "job_not_found",
+            Self::RouteNotFound => "route_not_found",
+            Self::MethodNotAllowed => "method_not_allowed",
+            Self::InvalidQuery { .. } => "invalid_query",
+            Self::InvalidIdempotencyKey(_) => "invalid_idempotency_key",
+            Self::IdempotencyKeyReused => "idempotency_key_reused",
+            Self::BadMultipart(_) => "invalid_multipart",
+            Self::MissingVideo => "missing_video",
+            Self::UnexpectedPart(_) => "unexpected_part",
+            Self::DuplicatePart(_) => "duplicate_part",
+            Self::UploadTooLarge { .. } => "upload_too_large",
+            Self::MetadataTooLarge { .. } => "metadata_too_large",
+            Self::MetadataNotJson(_) => "metadata_not_json",
+            Self::InvalidMetadata { .. } => "invalid_metadata",
+            Self::BadClip(error) if error.is_bad_input() => error.code(),
+            Self::BadClip(_) | Self::Internal(_) => "internal_error",
+            Self::QueueFull { .. } => "queue_full",
+            Self::ShuttingDown => "shutting_down",
+            Self::JobAlreadyFinished(_) => "job_already_finished",
+            Self::JobNotFinished(_) => "job_not_finished",
+            Self::NoDiagnostics(_) => "no_diagnostics",
+            Self::PictureUnavailable(_) => "picture_unavailable",
+        }
+    }
+
+    pub fn message(&self) -> String {
+        match self {
+            Self::JobNotFound => "there is no job with this id".into(),
+            Self::RouteNotFound => "no such route; see /openapi.yaml in the repository".into(),
+            Self::MethodNotAllowed => "this route does not take this method".into(),
+            Self::InvalidQuery { param, message } => format!("query parameter {param}: {message}"),
+            Self::InvalidIdempotencyKey(why) => format!("Idempotency-Key header: {why}"),
+            Self::IdempotencyKeyReused => {
+                "this Idempotency-Key was used with a different clip or metadata".into()
+            }
+            Self::BadMultipart(why) => format!("the multipart/form-data body is malformed: {why}"),
+            Self::MissingVideo => "the form has no `video` file part".into(),
+            Self::UnexpectedPart(name) => {
+                format!("unexpected form part {name:?}; the parts are `video` and `metadata`")
+            }
+            Self::DuplicatePart(name) => format!("the form has more than one {name:?} part"),
+            Self::UploadTooLarge { limit } => {
+                format!("the video is larger than the limit of {limit} bytes")
+            }
+            Self::MetadataTooLarge { limit } => {
+                format!("the metadata part is larger than {limit} bytes")
+            }
+            Self::MetadataNotJson(why) => format!("the metadata part is not JSON: {why}"),
+            Self::InvalidMetadata { field, message } => {
+                format!("metadata field {field}: {message}")
+            }
+            Self::BadClip(error) if error.is_bad_input() => error.to_string(),
+            Self::BadClip(_) | Self::Internal(_) => {
+                "internal error; the details are in the server log".into()
+            }
+            Self::QueueFull { .. } => "the job queue is full; retry after the given delay".into(),
+            Self::ShuttingDown => "the service is shutting down; retry shortly".into(),
+            Self::JobAlreadyFinished(status) => format!("the job has already finished ({status})"),
+            Self::JobNotFinished(status) => {
+                format!("the job is {status}; diagnostics exist once it has succeeded")
+            }
+            Self::NoDiagnostics(status) => {
+                format!("the job {status} without a measurement, so it has no diagnostics")
+            }
+            Self::PictureUnavailable(file) => {
+                format!("{file} could not be drawn for this job; the server log says why")
+            }
+        }
+    }
+
+    fn field(&self) -> Option<&str> {
+        match self {
+            Self::InvalidMetadata { field, .. } => Some(field),
+            Self::InvalidQuery { param, .. } => Some(param),
+            _ => None,
+        }
+    }
+}
+
+impl From<StoreError> for ApiError {
+    fn from(error: StoreError) -> Self {
+        Self::Internal(error.to_string())
+    }
+}
+
+impl From<MetadataError> for ApiError {
+    fn from(error: MetadataError) -> Self {
+        match error {
+            MetadataError::NotJson(why) => Self::MetadataNotJson(why),
+            MetadataError::Invalid { field, message } => Self::InvalidMetadata { field, message },
+        }
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let status = self.status();
+        if status.is_server_error() {
+            match &self {
+                Self::Internal(detail) => tracing::error!(%detail, "request failed"),
+                Self::BadClip(error) => tracing::error!(%error, "probing an upload failed"),
+                _ => {}
+            }
+        }
+        let mut error = json!({"code": self.code(), "message": self.message()});
+        if let Some(field) = self.field() {
+            error["field"] = field.into();
+        }
+        let mut response = (status, Json(json!({ "error": error }))).into_response();
+        let headers = response.headers_mut();
+        match &self {
+            Self::QueueFull { retry_after } => {
+                let seconds = retry_after.as_secs().max(1);
+                headers.insert(header::RETRY_AFTER, HeaderValue::from(seconds));
+            }
+            Self::ShuttingDown => {
+                headers.insert(header::RETRY_AFTER, HeaderValue::from(5u64));
+            }
+            // The rest of an oversized body is not read: the connection cannot be reused.
+            Self::UploadTooLarge { .. } | Self::MetadataTooLarge { .. } => {
+                headers.insert(header::CONNECTION, HeaderValue::from_static("close"));
+            }
+            _ => {}
+        }
+        response
+    }
+}

@@ -1,0 +1,188 @@
+//! The data directory's layout and the file moves that make an upload durable.
+//!
+//! ```text
+//! DATA/spinrate.db        SQLite (plus -wal, -shm)
+//! DATA/tmp/               uploads being received; emptied at start-up
+//! DATA/jobs/{id}/         one directory per job: the clip, and artifacts written later
+//! ```
+
+use std::collections::HashSet;
+use std::fs::{self, File};
+use std::io;
+use std::path::{Path, PathBuf};
+
+use uuid::Uuid;
+
+#[derive(Debug, Clone)]
+pub struct DataDir {
+    root: PathBuf,
+}
+
+impl DataDir {
+    /// Creates the directory tree if needed.
+    pub fn open(root: &Path) -> io::Result<Self> {
+        let dir = Self {
+            root: root.to_owned(),
+        };
+        fs::create_dir_all(dir.tmp())?;
+        fs::create_dir_all(dir.jobs())?;
+        Ok(dir)
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    pub fn database(&self) -> PathBuf {
+        self.root.join("spinrate.db")
+    }
+
+    pub fn tmp(&self) -> PathBuf {
+        self.root.join("tmp")
+    }
+
+    fn jobs(&self) -> PathBuf {
+        self.root.join("jobs")
+    }
+
+    /// Where a job's clip and artifacts (overlay, plots) live.
+    pub fn job_dir(&self, id: Uuid) -> PathBuf {
+        self.jobs().join(id.to_string())
+    }
+
+    /// Start-up cleanup of what a stopped process left half-way: partial uploads, and job
+    /// directories whose upload was never acknowledged (no row refers to them). Returns how
+    /// many entries were removed.
+    pub fn remove_leftovers(&self, known_jobs: &HashSet<Uuid>) -> io::Result<usize> {
+        let mut removed = 0;
+        for entry in fs::read_dir(self.tmp())? {
+            let path = entry?.path();
+            if path.is_dir() {
+                fs::remove_dir_all(&path)?;
+            } else {
+                fs::remove_file(&path)?;
+            }
+            removed += 1;
+        }
+        for entry in fs::read_dir(self.jobs())? {
+            let entry = entry?;
+            let name = entry.file_name();
+            let Some(id) = name.to_str().and_then(|n| Uuid::parse_str(n).ok()) else {
+                continue; // not ours: leave it alone
+            };
+            if !known_jobs.contains(&id) && entry.path().is_dir() {
+                fs::remove_dir_all(entry.path())?;
+                removed += 1;
+            }
+        }
+        Ok(removed)
+    }
+
+    /// Moves a fully received upload into a new job directory and makes both durable
+    /// (file and directory entries flushed) so the job row can be committed after it.
+    pub fn persist_clip(&self, temp: &Path, id: Uuid, file_name: &str) -> io::Result<PathBuf> {
+        let dir = self.job_dir(id);
+        fs::create_dir(&dir)?;
+        let dest = dir.join(file_name);
+        fs::rename(temp, &dest)?;
+        sync_dir(&dir)?;
+        sync_dir(&self.jobs())?;
+        Ok(dest)
+    }
+
+    /// Removes a job directory whose row was never stored.
+    pub fn discard_job(&self, id: Uuid) {
+        let dir = self.job_dir(id);
+        if let Err(error) = fs::remove_dir_all(&dir)
+            && error.kind() != io::ErrorKind::NotFound
+        {
+            tracing::warn!(%error, dir = %dir.display(), "could not remove an unstored job's files");
+        }
+    }
+}
+
+fn sync_dir(dir: &Path) -> io::Result<()> {
+    File::open(dir)?.sync_all()
+}
+
+/// A file being received in `tmp/`; removed when dropped unless handed on.
+#[derive(Debug)]
+pub struct TempFile {
+    path: Option<PathBuf>,
+}
+
+impl TempFile {
+    pub fn new(path: PathBuf) -> Self {
+        Self { path: Some(path) }
+    }
+
+    pub fn path(&self) -> &Path {
+        self.path
+            .as_deref()
+            .expect("a temp file has a path until handed on")
+    }
+
+    /// Gives up ownership: the caller has moved the file elsewhere.
+    pub fn release(mut self) -> PathBuf {
+        self.path.take().expect("a temp file is released once")
+    }
+}
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        if let Some(path) = self.path.take()
+            && let Err(error) = fs::remove_file(&path)
+            && error.kind() != io::ErrorKind::NotFound
+        {
+            tracing::warn!(%error, path = %path.display(), "could not remove a temp upload");
+        }
+    }
+}
+
+/// The extension kept from an uploaded file name when it looks like one (`mp4`, `mov`…), so
+/// the stored clip is recognisable; the decoder itself reads the content, not the name.
+pub fn clip_file_name(upload_name: Option<&str>) -> String {
+    let extension = upload_name
+        .and_then(|name| Path::new(name).extension())
+        .and_then(|ext| ext.to_str())
+        .map(str::to_ascii_lowercase)
+        .filter(|ext| {
+            (1..=5).contains(&ext.len()) && ext.bytes().all(|b| b.is_ascii_alphanumeric())
+        });
+    match extension {
+        Some(ext) => format!("clip.{ext}"),
+        None => "clip".to_owned(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clip_names_keep_only_plain_extensions() {
+        assert_eq!(clip_file_name(Some("Spin.MOV")), "clip.mov");
+        assert_eq!(clip_file_name(Some("../../etc/passwd")), "clip");
+        assert_eq!(clip_file_name(Some("a.tar.gz")), "clip.gz");
+        assert_eq!(clip_file_name(Some("x.m p4")), "clip");
+        assert_eq!(clip_file_name(None), "clip");
+    }
+
+    #[test]
+    fn leftovers_are_removed_and_known_jobs_kept() {
+        let root = tempfile::tempdir().unwrap();
+        let data = DataDir::open(root.path()).unwrap();
+        fs::write(data.tmp().join("partial.upload"), b"x").unwrap();
+        let kept = Uuid::now_v7();
+        let orphan = Uuid::now_v7();
+        let staged = data.tmp().join("staged");
+        fs::write(&staged, b"clip").unwrap();
+        data.persist_clip(&staged, kept, "clip.mp4").unwrap();
+        fs::create_dir(data.job_dir(orphan)).unwrap();
+        let removed = data.remove_leftovers(&HashSet::from([kept])).unwrap();
+        assert_eq!(removed, 1 + 1);
+        assert!(data.job_dir(kept).join("clip.mp4").exists());
+        assert!(!data.job_dir(orphan).exists());
+        assert_eq!(fs::read_dir(data.tmp()).unwrap().count(), 0);
+    }
+}

@@ -1,0 +1,140 @@
+//! Diagnostic pictures of each job: drawn by the worker when a job succeeds
+//! ([`DiagnosticPictures`]), served by `GET /v1/jobs/{id}/overlay.png` and `…/plot.png`.
+
+use std::time::{Instant, UNIX_EPOCH};
+
+use axum::body::Body;
+use axum::extract::{Path, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+
+use super::api::{AppState, Endpoint, if_none_match, parse_job_id};
+use super::error::ApiError;
+use super::job::JobStatus;
+use super::worker::{FinishedJob, JobHook, JobOutcome};
+use crate::engine::DecodeLimits;
+use crate::render::{self, OVERLAY_FILE, PLOT_FILE};
+
+/// Draws the overlay and the plot into the job's directory when a job succeeds.
+pub struct DiagnosticPictures {
+    limits: DecodeLimits,
+}
+
+impl Default for DiagnosticPictures {
+    fn default() -> Self {
+        Self {
+            // The clip passed the service's limits when it was accepted and has just been
+            // measured; reading its first analysed frame again needs no further cap.
+            limits: DecodeLimits {
+                max_duration_s: f64::INFINITY,
+                max_frames: usize::MAX,
+                max_pixels: u64::MAX,
+            },
+        }
+    }
+}
+
+impl JobHook for DiagnosticPictures {
+    fn on_job_finished(&self, job: &FinishedJob<'_>) {
+        let JobOutcome::Succeeded(measurement) = job.outcome else {
+            return;
+        };
+        let started = Instant::now();
+        let written =
+            render::write_diagnostics(job.clip_path, &self.limits, measurement, job.job_dir);
+        for (picture, result) in [("overlay", &written.overlay), ("plot", &written.plot)] {
+            if let Err(error) = result {
+                tracing::warn!(picture, code = error.code(), %error, "a diagnostic picture could not be drawn");
+            }
+        }
+        tracing::debug!(
+            elapsed_ms = started.elapsed().as_millis() as u64,
+            "diagnostic pictures drawn"
+        );
+    }
+}
+
+/// The picture routes, for [`super::api::endpoints`].
+pub fn endpoints() -> Vec<Endpoint> {
+    vec![
+        Endpoint {
+            method: axum::http::Method::GET,
+            path: "/v1/jobs/{id}/overlay.png",
+            handler: get(
+                |state: State<AppState>, id: Path<String>, headers: HeaderMap| {
+                    picture(state, id, headers, OVERLAY_FILE)
+                },
+            ),
+        },
+        Endpoint {
+            method: axum::http::Method::GET,
+            path: "/v1/jobs/{id}/plot.png",
+            handler: get(
+                |state: State<AppState>, id: Path<String>, headers: HeaderMap| {
+                    picture(state, id, headers, PLOT_FILE)
+                },
+            ),
+        },
+    ]
+}
+
+/// A finished job's pictures never change: browsers may keep them.
+const PICTURE_CACHE: &str = "private, max-age=31536000, immutable";
+
+async fn picture(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    file: &'static str,
+) -> Result<Response, ApiError> {
+    let id = parse_job_id(&id)?;
+    let job = state.job(id).await?.ok_or(ApiError::JobNotFound)?;
+    match job.status {
+        JobStatus::Succeeded => {}
+        JobStatus::Queued | JobStatus::Running => return Err(ApiError::JobNotFinished(job.status)),
+        JobStatus::Failed | JobStatus::Canceled => return Err(ApiError::NoDiagnostics(job.status)),
+    }
+    let path = state.data_dir().job_dir(id).join(file);
+    let unavailable = || ApiError::PictureUnavailable(file);
+    let metadata = match tokio::fs::metadata(&path).await {
+        Ok(metadata) => metadata,
+        Err(error) if error.kind() == std::io::ErrorKind::NotFound => return Err(unavailable()),
+        Err(error) => return Err(ApiError::Internal(format!("reading {file}: {error}"))),
+    };
+    let modified = metadata
+        .modified()
+        .ok()
+        .and_then(|t| t.duration_since(UNIX_EPOCH).ok())
+        .map_or(0, |d| d.as_nanos());
+    let etag = format!("\"{}-{file}-{}-{modified:x}\"", id.simple(), metadata.len());
+    let mut response = if if_none_match(&headers, &etag) {
+        StatusCode::NOT_MODIFIED.into_response()
+    } else {
+        let bytes = match tokio::fs::read(&path).await {
+            Ok(bytes) => bytes,
+            Err(error) if error.kind() == std::io::ErrorKind::NotFound => {
+                return Err(unavailable());
+            }
+            Err(error) => return Err(ApiError::Internal(format!("reading {file}: {error}"))),
+        };
+        let mut response = Body::from(bytes).into_response();
+        response
+            .headers_mut()
+            .insert(header::CONTENT_TYPE, HeaderValue::from_static("image/png"));
+        response
+    };
+    let headers = response.headers_mut();
+    headers.insert(
+        header::CACHE_CONTROL,
+        HeaderValue::from_static(PICTURE_CACHE),
+    );
+    headers.insert(
+        header::X_CONTENT_TYPE_OPTIONS,
+        HeaderValue::from_static("nosniff"),
+    );
+    if let Ok(value) = HeaderValue::from_str(&etag) {
+        headers.insert(header::ETAG, value);
+    }
+    Ok(response)
+}

@@ -1,0 +1,583 @@
+//! The worker pool: dedicated OS threads (never the async runtime's) that take job ids from the
+//! queue and run the engine on them, one job per thread at a time.
+//!
+//! Isolation: each measurement runs inside `catch_unwind`, so a panic fails that job only.
+//! Time limit: a watchdog thread raises the job's cancel flag at its deadline; the engine
+//! checks it and stops, and the job fails with `job_timeout`. Shutdown: the queue closes,
+//! running jobs get a grace period, then are stopped and put back in the queue for the next
+//! start. Every final state is written with the attempt number as a guard, so a job finishes
+//! exactly once.
+
+use std::collections::HashMap;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU8, AtomicUsize, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+use uuid::Uuid;
+
+use super::files::DataDir;
+use super::job::{JobError, JobRecord, timestamp_now};
+use super::metadata::JobMetadata;
+use super::queue::JobQueue;
+use super::store::{Finish, Store};
+use crate::engine::{DecodeLimits, Engine, EngineError, JobControl, Measurement};
+
+/// How a finished job ended, as hooks see it.
+#[derive(Debug)]
+pub enum JobOutcome {
+    Succeeded(Box<Measurement>),
+    Failed(JobError),
+    Canceled,
+}
+
+/// What a [`JobHook`] learns about a job that reached its final state.
+pub struct FinishedJob<'a> {
+    pub id: Uuid,
+    pub attempt: i64,
+    /// `jobs/{id}/` in the data directory: where per-job artifacts (overlay, plots) go.
+    pub job_dir: &'a Path,
+    pub clip_path: &'a Path,
+    pub metadata: &'a JobMetadata,
+    pub outcome: &'a JobOutcome,
+    /// Wall time of the measurement.
+    pub duration: Duration,
+}
+
+/// Observes every job a worker finishes (succeeded, failed or canceled while running).
+///
+/// Hooks run on the worker thread, inside the job's log span, after the measurement and
+/// *before* the final state is stored: artifacts a hook writes into `job_dir` exist by the time
+/// a client sees the job finished. A panicking hook is logged and does not affect the job.
+pub trait JobHook: Send + Sync {
+    fn on_job_finished(&self, job: &FinishedJob<'_>);
+}
+
+/// Why a running job's cancel flag was raised; the first reason wins.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StopReason {
+    None = 0,
+    Canceled = 1,
+    TimedOut = 2,
+    ShuttingDown = 3,
+}
+
+/// A job a worker is on.
+struct RunningJob {
+    /// 0 until the worker has claimed the job.
+    attempt: AtomicI64,
+    cancel: AtomicBool,
+    reason: AtomicU8,
+    deadline: Instant,
+    /// The watchdog gave up on an engine that ignored the cancel flag and failed the job itself.
+    abandoned: AtomicBool,
+}
+
+impl RunningJob {
+    fn stop(&self, reason: StopReason) -> bool {
+        let first = self
+            .reason
+            .compare_exchange(
+                StopReason::None as u8,
+                reason as u8,
+                Ordering::SeqCst,
+                Ordering::SeqCst,
+            )
+            .is_ok();
+        self.cancel.store(true, Ordering::SeqCst);
+        first
+    }
+
+    fn reason(&self) -> StopReason {
+        match self.reason.load(Ordering::SeqCst) {
+            1 => StopReason::Canceled,
+            2 => StopReason::TimedOut,
+            3 => StopReason::ShuttingDown,
+            _ => StopReason::None,
+        }
+    }
+}
+
+/// What the workers are doing, shared with the HTTP side (cancel, readiness, metrics).
+#[derive(Default)]
+pub struct WorkerBoard {
+    running: Mutex<HashMap<Uuid, Arc<RunningJob>>>,
+    alive: AtomicUsize,
+}
+
+impl WorkerBoard {
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<Uuid, Arc<RunningJob>>> {
+        self.running.lock().expect("worker board lock")
+    }
+
+    /// Worker threads currently taking jobs.
+    pub fn alive(&self) -> usize {
+        self.alive.load(Ordering::SeqCst)
+    }
+
+    pub fn running(&self) -> usize {
+        self.lock().len()
+    }
+
+    /// Asks the worker running `id` to stop; false when no worker has it.
+    pub fn request_cancel(&self, id: Uuid) -> bool {
+        match self.lock().get(&id) {
+            Some(job) => {
+                job.stop(StopReason::Canceled);
+                true
+            }
+            None => false,
+        }
+    }
+
+    fn register(&self, id: Uuid, timeout: Duration) -> Arc<RunningJob> {
+        let job = Arc::new(RunningJob {
+            attempt: AtomicI64::new(0),
+            cancel: AtomicBool::new(false),
+            reason: AtomicU8::new(StopReason::None as u8),
+            deadline: Instant::now() + timeout,
+            abandoned: AtomicBool::new(false),
+        });
+        self.lock().insert(id, Arc::clone(&job));
+        job
+    }
+
+    fn unregister(&self, id: Uuid) {
+        self.lock().remove(&id);
+    }
+
+    fn snapshot(&self) -> Vec<(Uuid, Arc<RunningJob>)> {
+        self.lock()
+            .iter()
+            .map(|(id, job)| (*id, Arc::clone(job)))
+            .collect()
+    }
+}
+
+/// Everything a worker thread needs.
+pub struct WorkerContext {
+    pub store: Arc<Store>,
+    pub queue: Arc<JobQueue>,
+    pub board: Arc<WorkerBoard>,
+    pub engine: Arc<Engine>,
+    pub hooks: Vec<Arc<dyn JobHook>>,
+    pub data: DataDir,
+    pub limits: DecodeLimits,
+    pub job_timeout: Duration,
+}
+
+/// After the deadline, how long an engine may ignore its cancel flag before the watchdog fails
+/// the job without it.
+const STUCK_GRACE: Duration = Duration::from_secs(10);
+const WATCHDOG_TICK: Duration = Duration::from_millis(100);
+/// Progress is stored at most this often, so a chatty engine does not flood the database.
+const PROGRESS_INTERVAL: Duration = Duration::from_millis(500);
+
+pub struct WorkerPool {
+    context: Arc<WorkerContext>,
+    threads: Vec<JoinHandle<()>>,
+    watchdog: Option<JoinHandle<()>>,
+    watchdog_stop: Arc<(Mutex<bool>, Condvar)>,
+}
+
+impl WorkerPool {
+    pub fn start(context: WorkerContext, workers: usize) -> std::io::Result<Self> {
+        let context = Arc::new(context);
+        let mut threads = Vec::with_capacity(workers);
+        for index in 0..workers {
+            // Counted before the thread starts so readiness never sees a pool still booting.
+            context.board.alive.fetch_add(1, Ordering::SeqCst);
+            let thread_context = Arc::clone(&context);
+            let spawned = std::thread::Builder::new()
+                .name(format!("spinrate-worker-{index}"))
+                .spawn(move || worker_loop(&thread_context));
+            match spawned {
+                Ok(handle) => threads.push(handle),
+                Err(error) => {
+                    context.board.alive.fetch_sub(1, Ordering::SeqCst);
+                    context.queue.close();
+                    return Err(error);
+                }
+            }
+        }
+        let watchdog_stop = Arc::new((Mutex::new(false), Condvar::new()));
+        let watchdog = {
+            let context = Arc::clone(&context);
+            let stop = Arc::clone(&watchdog_stop);
+            std::thread::Builder::new()
+                .name("spinrate-watchdog".into())
+                .spawn(move || watchdog_loop(&context, &stop))?
+        };
+        Ok(Self {
+            context,
+            threads,
+            watchdog: Some(watchdog),
+            watchdog_stop,
+        })
+    }
+
+    /// Stops taking jobs, lets running ones finish for up to `grace`, then stops them (they go
+    /// back to the queue for the next start) and waits briefly for the threads.
+    pub async fn shutdown(mut self, grace: Duration) {
+        let board = Arc::clone(&self.context.board);
+        self.context.queue.close();
+        let running = board.running();
+        if running > 0 {
+            tracing::info!(
+                running,
+                grace_s = grace.as_secs_f64(),
+                "waiting for running jobs"
+            );
+        }
+        let deadline = tokio::time::Instant::now() + grace;
+        while board.running() > 0 && tokio::time::Instant::now() < deadline {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        let left = board.snapshot();
+        if !left.is_empty() {
+            tracing::warn!(
+                jobs = left.len(),
+                "grace period over; stopping running jobs, they will run again on the next start"
+            );
+            for (_, job) in &left {
+                job.stop(StopReason::ShuttingDown);
+            }
+        }
+        let deadline = tokio::time::Instant::now() + STUCK_GRACE;
+        while board.alive() > 0 && tokio::time::Instant::now() < deadline {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        {
+            let (stopped, wake) = &*self.watchdog_stop;
+            *stopped.lock().expect("watchdog lock") = true;
+            wake.notify_all();
+        }
+        if board.alive() > 0 {
+            tracing::error!(
+                workers = board.alive(),
+                "worker threads did not stop; their jobs will run again on the next start"
+            );
+            return;
+        }
+        let threads: Vec<JoinHandle<()>> =
+            self.threads.drain(..).chain(self.watchdog.take()).collect();
+        let joined = tokio::task::spawn_blocking(move || {
+            for thread in threads {
+                let _ = thread.join();
+            }
+        });
+        let _ = joined.await;
+    }
+}
+
+/// Decrements the alive count however the thread ends.
+struct AliveGuard<'a>(&'a WorkerBoard);
+
+impl Drop for AliveGuard<'_> {
+    fn drop(&mut self) {
+        self.0.alive.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+fn worker_loop(context: &WorkerContext) {
+    let _alive = AliveGuard(&context.board);
+    while let Some(id) = context.queue.pop() {
+        run_job(context, id);
+    }
+}
+
+fn run_job(context: &WorkerContext, id: Uuid) {
+    // Registered before the claim, so a cancel that sees the job running also finds it here.
+    let running = context.board.register(id, context.job_timeout);
+    let claimed = context.store.claim(id, &timestamp_now());
+    let job = match claimed {
+        Ok(Some(job)) => job,
+        Ok(None) => {
+            // Canceled while it waited.
+            context.board.unregister(id);
+            return;
+        }
+        Err(error) => {
+            context.board.unregister(id);
+            tracing::error!(job_id = %id, %error, "could not claim a job; retrying it shortly");
+            std::thread::sleep(Duration::from_secs(1));
+            context.queue.push_recovered(id);
+            return;
+        }
+    };
+    running.attempt.store(job.attempts, Ordering::SeqCst);
+    let span = tracing::info_span!("job", job_id = %id, attempt = job.attempts);
+    let _entered = span.enter();
+    tracing::info!(clip_bytes = job.upload_bytes, "measuring");
+
+    let outcome = measure(context, &job, &running);
+    context.board.unregister(id);
+    if running.abandoned.load(Ordering::SeqCst) {
+        tracing::warn!("the measurement returned after the watchdog had failed the job");
+        return;
+    }
+    match outcome {
+        Measured::Done {
+            outcome,
+            metadata,
+            duration,
+        } => finish(context, &job, &metadata, &outcome, duration),
+        Measured::Interrupted => match context.store.requeue(id, job.attempts) {
+            Ok(_) => tracing::info!("stopped for shutdown; back in the queue"),
+            Err(error) => {
+                tracing::error!(%error, "could not requeue; the next start will recover it");
+            }
+        },
+    }
+}
+
+enum Measured {
+    Done {
+        outcome: JobOutcome,
+        metadata: Box<JobMetadata>,
+        duration: Duration,
+    },
+    /// Stopped because the service is shutting down: the job runs again on the next start.
+    Interrupted,
+}
+
+fn measure(context: &WorkerContext, job: &JobRecord, running: &RunningJob) -> Measured {
+    let metadata = match JobMetadata::parse(job.metadata.to_string().as_bytes()) {
+        Ok(metadata) => metadata,
+        Err(error) => {
+            return Measured::Done {
+                outcome: JobOutcome::Failed(JobError {
+                    code: "stored_metadata_invalid".into(),
+                    message: format!("the stored metadata no longer validates: {error:?}"),
+                }),
+                metadata: Box::default(),
+                duration: Duration::ZERO,
+            };
+        }
+    };
+    let options = metadata.measure_options(context.limits);
+    let clip = context.data.job_dir(job.id).join(&job.clip_file);
+    let progress = ProgressReporter::new(&context.store, job.id, job.attempts);
+    let report = |fraction: f32| progress.report(fraction);
+    let control = JobControl {
+        progress: &report,
+        cancel: &running.cancel,
+    };
+    let started = Instant::now();
+    let measured = catch_unwind(AssertUnwindSafe(|| {
+        context.engine.measure(&clip, &options, &control)
+    }));
+    let duration = started.elapsed();
+    let outcome = match (measured, running.reason()) {
+        (_, StopReason::Canceled) => JobOutcome::Canceled,
+        (Ok(Ok(measurement)), _) => JobOutcome::Succeeded(Box::new(measurement)),
+        (_, StopReason::ShuttingDown) => return Measured::Interrupted,
+        (_, StopReason::TimedOut) => JobOutcome::Failed(timeout_error(context.job_timeout)),
+        (Ok(Err(error)), StopReason::None) => JobOutcome::Failed(engine_error(&error)),
+        (Err(panic), StopReason::None) => {
+            let message = panic_message(panic.as_ref());
+            tracing::error!(panic = %message, "the measurement panicked");
+            JobOutcome::Failed(JobError {
+                code: "engine_crashed".into(),
+                message: format!("the measurement crashed: {message}"),
+            })
+        }
+    };
+    Measured::Done {
+        outcome,
+        metadata: Box::new(metadata),
+        duration,
+    }
+}
+
+fn finish(
+    context: &WorkerContext,
+    job: &JobRecord,
+    metadata: &JobMetadata,
+    outcome: &JobOutcome,
+    duration: Duration,
+) {
+    let job_dir = context.data.job_dir(job.id);
+    let clip_path = job_dir.join(&job.clip_file);
+    on_job_finished(
+        &context.hooks,
+        &FinishedJob {
+            id: job.id,
+            attempt: job.attempts,
+            job_dir: &job_dir,
+            clip_path: &clip_path,
+            metadata,
+            outcome,
+            duration,
+        },
+    );
+    let final_state = match outcome {
+        JobOutcome::Succeeded(measurement) => match split_measurement(measurement) {
+            Ok((result, diagnostics)) => Finish::Succeeded {
+                result,
+                diagnostics,
+            },
+            Err(error) => Finish::Failed(JobError {
+                code: "internal_error".into(),
+                message: format!("the result could not be stored: {error}"),
+            }),
+        },
+        JobOutcome::Failed(error) => Finish::Failed(error.clone()),
+        JobOutcome::Canceled => Finish::Canceled,
+    };
+    match context
+        .store
+        .finish(job.id, job.attempts, &timestamp_now(), &final_state)
+    {
+        Ok(true) => match outcome {
+            JobOutcome::Succeeded(m) => tracing::info!(
+                rpm = m.rpm,
+                status = ?m.status,
+                duration_ms = duration.as_millis() as u64,
+                "succeeded"
+            ),
+            JobOutcome::Failed(error) => tracing::warn!(
+                code = %error.code,
+                message = %error.message,
+                duration_ms = duration.as_millis() as u64,
+                "failed"
+            ),
+            JobOutcome::Canceled => tracing::info!("canceled"),
+        },
+        Ok(false) => tracing::warn!("the job was no longer running this attempt; result dropped"),
+        Err(error) => {
+            tracing::error!(%error, "could not store the result; the next start will rerun the job");
+        }
+    }
+}
+
+/// The hook point for everything that reacts to a finished job (metrics now; overlay and plot
+/// rendering join here as further [`JobHook`]s).
+fn on_job_finished(hooks: &[Arc<dyn JobHook>], job: &FinishedJob<'_>) {
+    for hook in hooks {
+        if let Err(panic) = catch_unwind(AssertUnwindSafe(|| hook.on_job_finished(job))) {
+            tracing::error!(panic = %panic_message(panic.as_ref()), "a finished-job hook panicked");
+        }
+    }
+}
+
+/// The API's `result` (the measurement without diagnostics) and the diagnostics document
+/// (stage figures plus per-method estimates, timings and the clip as decoded).
+fn split_measurement(measurement: &Measurement) -> Result<(Value, Value), serde_json::Error> {
+    let mut result = serde_json::to_value(measurement)?;
+    let diagnostics = result
+        .as_object_mut()
+        .and_then(|fields| fields.remove("diagnostics"))
+        .unwrap_or(Value::Null);
+    let diagnostics = json!({
+        "diagnostics": diagnostics,
+        "methods": result.get("methods"),
+        "timings_ms": result.get("timings_ms"),
+        "clip": result.get("clip"),
+    });
+    Ok((result, diagnostics))
+}
+
+fn timeout_error(limit: Duration) -> JobError {
+    JobError {
+        code: "job_timeout".into(),
+        message: format!(
+            "the measurement took longer than the limit of {:.1} s",
+            limit.as_secs_f64()
+        ),
+    }
+}
+
+fn engine_error(error: &EngineError) -> JobError {
+    JobError {
+        code: error.code().into(),
+        message: error.to_string(),
+    }
+}
+
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    if let Some(text) = payload.downcast_ref::<&str>() {
+        (*text).to_owned()
+    } else if let Some(text) = payload.downcast_ref::<String>() {
+        text.clone()
+    } else {
+        "unknown panic".to_owned()
+    }
+}
+
+/// Stores the engine's progress, throttled.
+struct ProgressReporter<'a> {
+    store: &'a Store,
+    id: Uuid,
+    attempt: i64,
+    last: Mutex<(Instant, f32)>,
+}
+
+impl<'a> ProgressReporter<'a> {
+    fn new(store: &'a Store, id: Uuid, attempt: i64) -> Self {
+        Self {
+            store,
+            id,
+            attempt,
+            last: Mutex::new((Instant::now(), 0.0)),
+        }
+    }
+
+    fn report(&self, fraction: f32) {
+        if !fraction.is_finite() {
+            return;
+        }
+        let fraction = fraction.clamp(0.0, 1.0);
+        let Ok(mut last) = self.last.try_lock() else {
+            return; // another engine thread is storing progress right now
+        };
+        if fraction <= last.1 + 0.01 || last.0.elapsed() < PROGRESS_INTERVAL {
+            return;
+        }
+        *last = (Instant::now(), fraction);
+        if let Err(error) = self
+            .store
+            .set_progress(self.id, self.attempt, f64::from(fraction))
+        {
+            tracing::warn!(%error, "could not store progress");
+        }
+    }
+}
+
+fn watchdog_loop(context: &WorkerContext, stop: &(Mutex<bool>, Condvar)) {
+    let (stopped, wake) = stop;
+    let mut guard = stopped.lock().expect("watchdog lock");
+    while !*guard {
+        guard = wake
+            .wait_timeout(guard, WATCHDOG_TICK)
+            .expect("watchdog lock")
+            .0;
+        let now = Instant::now();
+        for (id, job) in context.board.snapshot() {
+            if now < job.deadline {
+                continue;
+            }
+            if job.stop(StopReason::TimedOut) {
+                tracing::warn!(job_id = %id, "time limit reached; stopping the measurement");
+            }
+            let attempt = job.attempt.load(Ordering::SeqCst);
+            if job.reason() != StopReason::ShuttingDown
+                && attempt > 0
+                && now >= job.deadline + STUCK_GRACE
+                && !job.abandoned.swap(true, Ordering::SeqCst)
+            {
+                tracing::error!(
+                    job_id = %id,
+                    "the measurement ignores its cancel flag; failing the job, its worker stays busy"
+                );
+                let failed = Finish::Failed(timeout_error(context.job_timeout));
+                if let Err(error) = context.store.finish(id, attempt, &timestamp_now(), &failed) {
+                    tracing::error!(job_id = %id, %error, "could not fail a stuck job");
+                }
+            }
+        }
+    }
+}

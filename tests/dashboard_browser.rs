@@ -1,0 +1,491 @@
+//! The dashboard in a real headless browser: Debian's `chromium`, driven over the W3C
+//! WebDriver protocol by `chromedriver` (plain JSON over HTTP with reqwest). Uploads a
+//! synthetic clip through the form, watches it succeed, checks the RPM and both pictures, cancels
+//! a queued job, and saves screenshots to `target/test-artifacts/`.
+//!
+//! Needs `chromium` and `chromedriver` on PATH (`scripts/setup.sh` installs both).
+
+mod service_support;
+
+use std::future::Future;
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use futures_util::FutureExt;
+use serde_json::{Value, json};
+use service_support::{TestServer, clip};
+use spinrate::render::{PLOT_WIDTH, overlay_size};
+use spinrate::service::Components;
+
+const ELEMENT_KEY: &str = "element-6066-11e4-a52e-4f735466cecf";
+const JOB_LIMIT: Duration = Duration::from_secs(180);
+
+fn on_path(program: &str) -> Option<PathBuf> {
+    std::env::split_paths(&std::env::var_os("PATH")?)
+        .map(|dir| dir.join(program))
+        .find(|path| path.is_file())
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|listener| listener.local_addr())
+        .expect("a free port")
+        .port()
+}
+
+fn artifacts_dir() -> PathBuf {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/test-artifacts");
+    std::fs::create_dir_all(&dir).expect("artifact directory");
+    dir
+}
+
+/// A chromedriver process of this test; killed when dropped.
+struct Driver {
+    child: Child,
+    base: String,
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Driver {
+    async fn start(http: &reqwest::Client) -> Self {
+        let program = on_path("chromedriver")
+            .expect("chromedriver is not on PATH: run scripts/setup.sh (installs chromium-driver)");
+        let port = free_port();
+        let child = Command::new(program)
+            .arg(format!("--port={port}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("chromedriver starts");
+        let driver = Self {
+            child,
+            base: format!("http://127.0.0.1:{port}"),
+        };
+        let started = Instant::now();
+        loop {
+            if let Ok(response) = http.get(format!("{}/status", driver.base)).send().await
+                && let Ok(status) = response.json::<Value>().await
+                && status["value"]["ready"] == true
+            {
+                return driver;
+            }
+            assert!(
+                started.elapsed() < Duration::from_secs(20),
+                "chromedriver did not become ready"
+            );
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+}
+
+/// One browser session.
+struct Browser {
+    http: reqwest::Client,
+    session: String,
+}
+
+impl Browser {
+    async fn open(http: &reqwest::Client, driver: &Driver, profile: &Path) -> Self {
+        let chromium = on_path("chromium")
+            .expect("chromium is not on PATH: run scripts/setup.sh (installs chromium)");
+        let capabilities = json!({"capabilities": {"alwaysMatch": {
+            "browserName": "chrome",
+            "goog:chromeOptions": {
+                "binary": chromium,
+                "args": [
+                    "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                    "--no-first-run", "--disable-background-networking",
+                    "--disable-component-update", "--disable-sync",
+                    "--window-size=1280,900",
+                    format!("--user-data-dir={}", profile.display()),
+                ],
+            },
+        }}});
+        let response: Value = http
+            .post(format!("{}/session", driver.base))
+            .json(&capabilities)
+            .send()
+            .await
+            .expect("new session request")
+            .json()
+            .await
+            .expect("new session answer");
+        let session = response["value"]["sessionId"]
+            .as_str()
+            .unwrap_or_else(|| panic!("no browser session: {response}"));
+        Self {
+            http: http.clone(),
+            session: format!("{}/session/{session}", driver.base),
+        }
+    }
+
+    async fn command(&self, method: reqwest::Method, path: &str, body: Value) -> Value {
+        let url = format!("{}{path}", self.session);
+        let mut request = self.http.request(method.clone(), &url);
+        if method != reqwest::Method::GET && method != reqwest::Method::DELETE {
+            request = request.json(&body);
+        }
+        let response: Value = request
+            .send()
+            .await
+            .unwrap_or_else(|e| panic!("{method} {path}: {e}"))
+            .json()
+            .await
+            .unwrap_or_else(|e| panic!("{method} {path}: {e}"));
+        if let Some(error) = response["value"]["error"].as_str() {
+            panic!(
+                "WebDriver {method} {path}: {error}: {}",
+                response["value"]["message"]
+            );
+        }
+        response["value"].clone()
+    }
+
+    async fn post(&self, path: &str, body: Value) -> Value {
+        self.command(reqwest::Method::POST, path, body).await
+    }
+
+    async fn goto(&self, url: &str) {
+        self.post("/url", json!({ "url": url })).await;
+    }
+
+    async fn script(&self, script: &str) -> Value {
+        self.post("/execute/sync", json!({"script": script, "args": []}))
+            .await
+    }
+
+    async fn find(&self, css: &str) -> String {
+        let found = self
+            .post("/element", json!({"using": "css selector", "value": css}))
+            .await;
+        found[ELEMENT_KEY]
+            .as_str()
+            .unwrap_or_else(|| panic!("no element {css}: {found}"))
+            .to_owned()
+    }
+
+    async fn type_into(&self, css: &str, text: &str) {
+        let element = self.find(css).await;
+        self.post(
+            &format!("/element/{element}/value"),
+            json!({ "text": text }),
+        )
+        .await;
+    }
+
+    async fn click(&self, css: &str) {
+        let element = self.find(css).await;
+        self.post(&format!("/element/{element}/click"), json!({}))
+            .await;
+    }
+
+    /// Evaluates `expression` until it is truthy; returns its value.
+    async fn wait_for(&self, what: &str, expression: &str, limit: Duration) -> Value {
+        let script = format!("return ({expression}) || null;");
+        let started = Instant::now();
+        loop {
+            let value = self.script(&script).await;
+            if !value.is_null() {
+                return value;
+            }
+            if started.elapsed() > limit {
+                let page = self.script("return document.body.innerText;").await;
+                panic!("timed out waiting for {what}; the page says:\n{page}");
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    }
+
+    async fn cdp(&self, command: &str, params: Value) -> Value {
+        self.post(
+            "/goog/cdp/execute",
+            json!({"cmd": command, "params": params}),
+        )
+        .await
+    }
+
+    /// A PNG of the whole page (not just the viewport).
+    async fn full_page_screenshot(&self, path: &Path) {
+        let metrics = self.cdp("Page.getLayoutMetrics", json!({})).await;
+        let size = &metrics["cssContentSize"];
+        let shot = self
+            .cdp(
+                "Page.captureScreenshot",
+                json!({
+                    "format": "png",
+                    "captureBeyondViewport": true,
+                    "clip": {"x": 0, "y": 0, "width": size["width"], "height": size["height"], "scale": 1},
+                }),
+            )
+            .await;
+        let data = shot["data"].as_str().expect("screenshot data");
+        std::fs::write(path, decode_base64(data)).expect("screenshot written");
+    }
+}
+
+fn decode_base64(text: &str) -> Vec<u8> {
+    let value = |c: u8| -> u32 {
+        match c {
+            b'A'..=b'Z' => u32::from(c - b'A'),
+            b'a'..=b'z' => u32::from(c - b'a') + 26,
+            b'0'..=b'9' => u32::from(c - b'0') + 52,
+            b'+' => 62,
+            b'/' => 63,
+            _ => panic!("not base64: {c}"),
+        }
+    };
+    let bytes: Vec<u8> = text.bytes().filter(|c| !c.is_ascii_whitespace()).collect();
+    let mut out = Vec::with_capacity(bytes.len() / 4 * 3);
+    for chunk in bytes.chunks(4) {
+        let data: Vec<u8> = chunk.iter().copied().filter(|&c| c != b'=').collect();
+        let mut n = 0u32;
+        for (i, &c) in data.iter().enumerate() {
+            n |= value(c) << (18 - 6 * i);
+        }
+        out.extend(
+            n.to_be_bytes()[1..]
+                .iter()
+                .take(data.len().saturating_sub(1)),
+        );
+    }
+    out
+}
+
+/// Runs the browser part, then always ends the session (so no chromium is left behind)
+/// before reporting a failure.
+async fn with_browser<F, Fut>(driver: &Driver, http: &reqwest::Client, body: F)
+where
+    F: FnOnce(Browser) -> Fut,
+    Fut: Future<Output = Browser>,
+{
+    let profile = tempfile::tempdir().expect("browser profile directory");
+    let browser = Browser::open(http, driver, profile.path()).await;
+    let session = browser.session.clone();
+    let outcome = std::panic::AssertUnwindSafe(body(browser))
+        .catch_unwind()
+        .await;
+    let _ = http.delete(&session).send().await;
+    if let Err(panic) = outcome {
+        std::panic::resume_unwind(panic);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_clip_uploaded_through_the_dashboard_is_measured_and_shown() {
+    let http = reqwest::Client::builder()
+        .timeout(Duration::from_secs(120))
+        .build()
+        .unwrap();
+    let driver = Driver::start(&http).await;
+    let server = TestServer::start(|c| c.workers = 1, Components::standard()).await;
+    // Ingest only, so a job stays queued long enough to be canceled from the page.
+    let idle = TestServer::start(|c| c.workers = 0, Components::standard()).await;
+    let clips = tempfile::tempdir().unwrap();
+    let clip_path = clip(clips.path(), "spin.mp4", 60.0, 60);
+    let not_a_video = clips.path().join("notes.mp4");
+    std::fs::write(&not_a_video, "these are notes, not a video").unwrap();
+    let artifacts = artifacts_dir();
+    let base = server.base.clone();
+    let idle_base = idle.base.clone();
+    let idle_http = http.clone();
+
+    with_browser(&driver, &http, |browser| async move {
+        browser.goto(&format!("{base}/")).await;
+        browser
+            .wait_for(
+                "the empty job list",
+                "!document.getElementById('jobs-empty').hidden",
+                Duration::from_secs(20),
+            )
+            .await;
+        // Every form control has a label (accessible names for screen readers).
+        let unlabelled = browser
+            .script(
+                "return [...document.querySelectorAll('input, select')] \
+                 .filter(c => c.labels.length === 0).map(c => c.id);",
+            )
+            .await;
+        assert_eq!(unlabelled, json!([]), "form controls without a label");
+
+        // Without a clip the form says so at the file field and moves focus there.
+        browser.click("#upload-button").await;
+        browser
+            .wait_for(
+                "the missing-clip message",
+                "!document.getElementById('video-error').hidden \
+                 && document.activeElement.id === 'video' \
+                 && document.getElementById('video').getAttribute('aria-invalid') === 'true'",
+                Duration::from_secs(10),
+            )
+            .await;
+        // A file that is not a video is refused by the service; the page shows its message.
+        browser
+            .type_into("#video", not_a_video.to_str().unwrap())
+            .await;
+        browser.click("#upload-button").await;
+        let refusal = browser
+            .wait_for(
+                "the service's refusal",
+                "document.getElementById('upload-status').textContent.includes('not_a_video') \
+                 && document.getElementById('video-error').textContent",
+                Duration::from_secs(20),
+            )
+            .await;
+        assert!(!refusal.as_str().unwrap().is_empty());
+        browser
+            .full_page_screenshot(&artifacts.join("dashboard-form.png"))
+            .await;
+
+        browser
+            .type_into("#video", clip_path.to_str().unwrap())
+            .await;
+        browser.type_into("#fps", "30").await;
+        browser.type_into("#rpm-min", "20").await;
+        browser.type_into("#rpm-max", "200").await;
+        browser.click("#upload-button").await;
+
+        let status = browser
+            .wait_for(
+                "the job to finish",
+                "(() => { const s = document.getElementById('job-status'); \
+                 return s && ['succeeded', 'failed', 'canceled'].includes(s.textContent) \
+                 && s.textContent; })()",
+                JOB_LIMIT,
+            )
+            .await;
+        assert_eq!(status, "succeeded");
+        let hash = browser.script("return location.hash;").await;
+        assert!(hash.as_str().unwrap().starts_with("#/jobs/"), "{hash}");
+
+        let rpm_text = browser
+            .script("return document.getElementById('job-rpm').textContent;")
+            .await;
+        let rpm: f64 = rpm_text.as_str().unwrap().parse().expect("an RPM figure");
+        assert!((rpm - 60.0).abs() < 1.5, "the page shows {rpm} RPM");
+
+        // Both pictures loaded (a broken image has naturalWidth 0).
+        let widths = browser
+            .wait_for(
+                "the pictures to load",
+                "(() => { const o = document.getElementById('overlay-img'), \
+                 p = document.getElementById('plot-img'); \
+                 return o && p && o.complete && p.complete && o.naturalWidth > 0 \
+                 && p.naturalWidth > 0 && [o.naturalWidth, p.naturalWidth]; })()",
+                Duration::from_secs(20),
+            )
+            .await;
+        assert_eq!(widths, json!([overlay_size(320, 320).0, PLOT_WIDTH]));
+
+        // The list shows the job with its badge and figure, and the metadata is shown.
+        let item = browser
+            .wait_for(
+                "the list to show the job succeeded",
+                "(() => { const a = document.querySelector('.job-link'); \
+                 return a && a.innerText.includes('succeeded') && a.innerText; })()",
+                Duration::from_secs(20),
+            )
+            .await;
+        let item = item.as_str().unwrap();
+        assert!(item.contains("succeeded") && item.contains("RPM"), "{item}");
+        let page = browser.script("return document.body.innerText;").await;
+        let page = page.as_str().unwrap();
+        for expected in ["20–200 RPM", "30.00 fps", "320 × 320 px", "Candidate speeds"] {
+            assert!(page.contains(expected), "the job view lacks {expected:?}");
+        }
+
+        browser
+            .full_page_screenshot(&artifacts.join("dashboard.png"))
+            .await;
+
+        // A phone-sized screen: one column, nothing wider than the screen.
+        browser
+            .cdp(
+                "Emulation.setDeviceMetricsOverride",
+                json!({"width": 390, "height": 844, "deviceScaleFactor": 2, "mobile": true}),
+            )
+            .await;
+        let overflow = browser
+            .wait_for(
+                "the phone layout",
+                "window.innerWidth === 390 && \
+                 [document.documentElement.scrollWidth, window.innerWidth]",
+                Duration::from_secs(10),
+            )
+            .await;
+        assert_eq!(overflow, json!([390, 390]), "the page is wider than a phone");
+        let panes = browser
+            .script(
+                "return ['jobs-pane', 'upload-pane', 'job-pane'].map(id => \
+                 getComputedStyle(document.getElementById(id)).display);",
+            )
+            .await;
+        assert_eq!(panes, json!(["none", "none", "block"]), "only the job on a phone");
+        browser
+            .full_page_screenshot(&artifacts.join("dashboard-phone.png"))
+            .await;
+        browser
+            .cdp("Emulation.clearDeviceMetricsOverride", json!({}))
+            .await;
+
+        // Cancel: a queued job on the ingest-only server.
+        browser.goto(&format!("{idle_base}/#/new")).await;
+        browser
+            .type_into("#video", clip_path.to_str().unwrap())
+            .await;
+        browser.click("#upload-button").await;
+        browser
+            .wait_for(
+                "the queued job",
+                "document.getElementById('job-status')?.textContent === 'queued' \
+                 && document.getElementById('cancel-button')",
+                Duration::from_secs(30),
+            )
+            .await;
+        // While it waits, the page keeps polling; unchanged answers are empty 304s.
+        let started = Instant::now();
+        loop {
+            let metrics = idle_http
+                .get(format!("{idle_base}/metrics"))
+                .send()
+                .await
+                .unwrap()
+                .text()
+                .await
+                .unwrap();
+            let not_modified = |route: &str| {
+                metrics.contains(&format!(
+                    "spinrate_http_requests_total{{route=\"{route}\",method=\"GET\",status=\"304\"}}"
+                ))
+            };
+            if not_modified("/v1/jobs") && not_modified("/v1/jobs/{id}") {
+                break;
+            }
+            assert!(
+                started.elapsed() < Duration::from_secs(15),
+                "the polls of an unchanged list and job were not answered 304:\n{metrics}"
+            );
+            tokio::time::sleep(Duration::from_millis(500)).await;
+        }
+        browser.click("#cancel-button").await;
+        browser
+            .wait_for(
+                "the job to be canceled",
+                "document.getElementById('job-status')?.textContent === 'canceled'",
+                Duration::from_secs(20),
+            )
+            .await;
+        browser
+    })
+    .await;
+
+    idle.shutdown().await;
+    server.shutdown().await;
+}

@@ -1,0 +1,305 @@
+//! End-to-end tests of the measurement pipeline on synthetic clips with exact ground truth:
+//! the clips are rendered and encoded (H.264, the `ffmpeg` CLI) by the test itself, then
+//! decoded and measured exactly as a user's clip would be.
+
+use std::sync::atomic::AtomicBool;
+
+use spinrate::engine::track::LucasKanade;
+use spinrate::engine::{
+    CandidateOrigin, Engine, Flag, JobControl, MeasureOptions, Measurement, Method, RpmRange,
+    Status, TimeWindow,
+};
+use spinrate::synth::{Pattern, SynthSpec, rpm_at, write_clip};
+
+fn measure(spec: &SynthSpec, options: &MeasureOptions) -> Measurement {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("clip.mp4");
+    write_clip(spec, &path).expect("synthetic clip is written");
+    let engine = Engine::new(Box::new(LucasKanade::default()));
+    let cancel = AtomicBool::new(false);
+    let control = JobControl {
+        progress: &|_| {},
+        cancel: &cancel,
+    };
+    engine
+        .measure(&path, options, &control)
+        .expect("a synthetic clip is measurable")
+}
+
+/// The exact mean speed over the frames the measurement used.
+fn true_rpm(spec: &SynthSpec, window: Option<TimeWindow>) -> f64 {
+    let last = (spec.frames - 1) as f64 / spec.fps;
+    let (start, end) = window
+        .map(|w| (w.start_s, w.end_s.min(last)))
+        .unwrap_or((0.0, last));
+    // Speed changes linearly in time, so the mean is the speed at the middle.
+    rpm_at(spec, 0.5 * (start + end)).abs()
+}
+
+fn relative_error(m: &Measurement, truth: f64) -> f64 {
+    let rpm = m.rpm.expect("a speed was measured");
+    (rpm - truth).abs() / truth
+}
+
+fn texture(seed: u64) -> Pattern {
+    Pattern::RandomTexture { seed }
+}
+
+fn base(rpm: f64) -> SynthSpec {
+    SynthSpec {
+        width: 320,
+        height: 320,
+        fps: 30.0,
+        frames: 45,
+        rpm,
+        pattern: texture(7),
+        ..SynthSpec::default()
+    }
+}
+
+/// Cases that must come out `ok` with a precise speed.
+fn precise_cases() -> Vec<(&'static str, SynthSpec)> {
+    vec![
+        (
+            "5 rpm",
+            SynthSpec {
+                frames: 60,
+                ..base(5.0)
+            },
+        ),
+        ("30 rpm", base(30.0)),
+        (
+            "120 rpm, 45° view",
+            SynthSpec {
+                view_tilt_deg: 45.0,
+                tilt_axis_deg: 20.0,
+                ..base(120.0)
+            },
+        ),
+        (
+            "300 rpm counter-clockwise, 60° view",
+            SynthSpec {
+                view_tilt_deg: 60.0,
+                ..base(-300.0)
+            },
+        ),
+        (
+            "90 rpm, 75° view",
+            SynthSpec {
+                view_tilt_deg: 75.0,
+                width: 400,
+                height: 400,
+                ..base(90.0)
+            },
+        ),
+        (
+            "60 rpm, sensor noise",
+            SynthSpec {
+                noise_sigma: 6.0,
+                ..base(60.0)
+            },
+        ),
+        (
+            "200 rpm, motion blur",
+            SynthSpec {
+                exposure_frac: 0.5,
+                ..base(200.0)
+            },
+        ),
+        (
+            "90 rpm, camera shake",
+            SynthSpec {
+                shake_px: 1.5,
+                ..base(90.0)
+            },
+        ),
+        (
+            "75 rpm, variable frame rate",
+            SynthSpec {
+                timestamp_jitter_frac: 0.3,
+                ..base(75.0)
+            },
+        ),
+        ("600 rpm (120°/frame)", base(600.0)),
+        (
+            "off-centre, 150 rpm",
+            SynthSpec {
+                centre_offset: (25.0, -15.0),
+                radius_frac: 0.6,
+                ..base(150.0)
+            },
+        ),
+    ]
+}
+
+#[test]
+fn precise_cases_are_measured_to_a_tenth_of_a_percent() {
+    let mut errors = Vec::new();
+    for (name, spec) in precise_cases() {
+        let m = measure(&spec, &MeasureOptions::default());
+        let truth = true_rpm(&spec, None);
+        assert_eq!(m.status, Status::Ok, "{name}: {m:?}");
+        let error = relative_error(&m, truth);
+        eprintln!(
+            "{name}: truth {truth:.3}, measured {:.3} ({:.4} %)",
+            m.rpm.unwrap(),
+            100.0 * error
+        );
+        // Each case within 0.5 %; the uncertainty it reports must cover the error.
+        assert!(error < 0.005, "{name}: {:?} vs {truth}", m.rpm);
+        let uncertainty = m
+            .rpm_uncertainty
+            .expect("an uncertainty comes with the speed");
+        assert!(
+            (m.rpm.unwrap() - truth).abs() <= 4.0 * uncertainty + 0.001 * truth,
+            "{name}: error {} beyond reported uncertainty {uncertainty}",
+            m.rpm.unwrap() - truth
+        );
+        errors.push(error);
+    }
+    errors.sort_by(f64::total_cmp);
+    let median = errors[errors.len() / 2];
+    assert!(median <= 0.001, "median error {:.4} %", 100.0 * median);
+}
+
+#[test]
+fn a_window_measures_the_speed_inside_it_while_the_object_coasts() {
+    // 200 RPM slowing by 30 RPM/s over 3 s: the window's mean differs from the clip's.
+    let spec = SynthSpec {
+        frames: 90,
+        rpm_change_per_s: -30.0,
+        ..base(200.0)
+    };
+    let window = TimeWindow::new(0.1, 1.1).unwrap();
+    let m = measure(
+        &spec,
+        &MeasureOptions {
+            window: Some(window),
+            ..MeasureOptions::default()
+        },
+    );
+    let truth = true_rpm(&spec, Some(window));
+    assert!(relative_error(&m, truth) < 0.002, "{:?} vs {truth}", m.rpm);
+    let change = m.rpm_change_per_s.expect("speed change is reported");
+    assert!((change + 30.0).abs() < 3.0, "change {change}");
+    assert!(m.flags.contains(&Flag::SpeedChanging));
+    // The profile follows the slowdown.
+    let first = m.profile.first().expect("a profile");
+    let last = m.profile.last().expect("a profile");
+    assert!(first.rpm > last.rpm + 50.0, "{:?}", m.profile);
+    for p in &m.profile {
+        assert!((p.rpm - rpm_at(&spec, p.t_s)).abs() < 0.01 * p.rpm, "{p:?}");
+    }
+}
+
+#[test]
+fn a_symmetric_object_is_ambiguous_with_the_truth_among_candidates() {
+    let spec = SynthSpec {
+        pattern: Pattern::Symmetric { arms: 3, seed: 3 },
+        ..base(100.0)
+    };
+    let truth = true_rpm(&spec, None);
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    assert!(m.flags.contains(&Flag::SymmetricObject), "{:?}", m.flags);
+    assert!(
+        m.candidates
+            .iter()
+            .any(|c| (c.rpm - truth).abs() < 0.005 * truth),
+        "{truth} not in {:?}",
+        m.candidates
+    );
+    // A hint that names the range picks the right one.
+    let hinted = measure(
+        &spec,
+        &MeasureOptions {
+            expected_rpm: Some(RpmRange::new(60.0, 180.0).unwrap()),
+            ..MeasureOptions::default()
+        },
+    );
+    assert_eq!(hinted.status, Status::Ok, "{hinted:?}");
+    assert!(relative_error(&hinted, truth) < 0.005);
+}
+
+#[test]
+fn colour_markers_tell_symmetric_arms_apart_or_the_answer_says_it_cannot() {
+    let spec = SynthSpec {
+        pattern: Pattern::Markers { arms: 3, seed: 5 },
+        ..base(150.0)
+    };
+    let truth = true_rpm(&spec, None);
+    let m = measure(&spec, &MeasureOptions::default());
+    match m.status {
+        Status::Ok => assert!(relative_error(&m, truth) < 0.005, "{m:?}"),
+        Status::Ambiguous => assert!(
+            m.candidates
+                .iter()
+                .any(|c| (c.rpm - truth).abs() < 0.005 * truth),
+            "{truth} not in {:?}",
+            m.candidates
+        ),
+        Status::Failed => panic!("failed: {m:?}"),
+    }
+}
+
+#[test]
+fn near_half_a_turn_per_frame_is_flagged_as_aliased() {
+    // 0.45 turn per frame: 162°/frame at 30 fps = 810 RPM.
+    let spec = base(810.0);
+    let truth = true_rpm(&spec, None);
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    assert!(m.flags.contains(&Flag::Aliased), "{:?}", m.flags);
+    assert!(
+        m.candidates
+            .iter()
+            .any(|c| (c.rpm - truth).abs() < 0.005 * truth),
+        "{truth} not in {:?}",
+        m.candidates
+    );
+    // Beyond half a turn the pictures are those of a slower backward turn: 1.2 turns per
+    // frame look like 0.2 — the true speed must still be listed as an alias.
+    let beyond = base(2160.0);
+    let m = measure(&beyond, &MeasureOptions::default());
+    assert!(
+        m.candidates
+            .iter()
+            .any(|c| c.origin == CandidateOrigin::Alias && (c.rpm - 2160.0).abs() < 0.005 * 2160.0),
+        "{:?}",
+        m.candidates
+    );
+}
+
+#[test]
+fn the_tracks_method_alone_reproduces_the_thesis_pipeline() {
+    let spec = SynthSpec {
+        frames: 31,
+        view_tilt_deg: 30.0,
+        ..base(40.0)
+    };
+    let truth = true_rpm(&spec, None);
+    let m = measure(
+        &spec,
+        &MeasureOptions {
+            method: Method::Tracks,
+            ..MeasureOptions::default()
+        },
+    );
+    assert_eq!(m.status, Status::Ok, "{m:?}");
+    assert!(relative_error(&m, truth) < 0.01, "{:?} vs {truth}", m.rpm);
+    assert!(
+        m.diagnostics.tracks_kept >= 10,
+        "{}",
+        m.diagnostics.tracks_kept
+    );
+}
+
+#[test]
+fn a_still_object_is_not_given_a_speed() {
+    let spec = base(0.0);
+    let m = measure(&spec, &MeasureOptions::default());
+    assert!(
+        m.status == Status::Failed || m.flags.contains(&Flag::NoRotation),
+        "{m:?}"
+    );
+}

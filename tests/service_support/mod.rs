@@ -1,0 +1,216 @@
+//! Shared helpers for the service tests: synthetic clips, a server on port 0 with a fresh data
+//! directory, uploads and polling over real HTTP.
+#![allow(dead_code)] // each test file uses its own subset
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use reqwest::multipart::{Form, Part};
+use serde_json::Value;
+use spinrate::service::{Components, Config, RunningService};
+use spinrate::synth::{SynthSpec, write_clip};
+
+/// A synthetic clip of a disc turning at `rpm`, written into `dir`.
+pub fn clip(dir: &Path, name: &str, rpm: f64, frames: usize) -> PathBuf {
+    let path = dir.join(name);
+    let spec = SynthSpec {
+        rpm,
+        fps: 30.0,
+        frames,
+        width: 320,
+        height: 320,
+        ..SynthSpec::default()
+    };
+    write_clip(&spec, &path).expect("synthetic clip");
+    path
+}
+
+pub struct TestServer {
+    pub service: Option<RunningService>,
+    pub base: String,
+    pub data_dir: tempfile::TempDir,
+    pub client: reqwest::Client,
+}
+
+impl TestServer {
+    /// Starts the service in-process on 127.0.0.1:0 with a fresh data directory.
+    pub async fn start(configure: impl FnOnce(&mut Config), components: Components) -> Self {
+        let data_dir = tempfile::tempdir().expect("temp dir");
+        let mut config = Config::new(data_dir.path(), "127.0.0.1:0");
+        configure(&mut config);
+        let service = spinrate::service::start(config, components)
+            .await
+            .expect("service starts");
+        let base = format!("http://{}", service.local_addr());
+        Self {
+            service: Some(service),
+            base,
+            data_dir,
+            client: client(),
+        }
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    pub async fn shutdown(mut self) {
+        if let Some(service) = self.service.take() {
+            service.shutdown().await;
+        }
+    }
+
+    /// Files under the data directory's `tmp/` and `jobs/`.
+    pub fn stored_files(&self) -> Vec<PathBuf> {
+        let mut files = Vec::new();
+        for sub in ["tmp", "jobs"] {
+            collect_files(&self.data_dir.path().join(sub), &mut files);
+        }
+        files
+    }
+}
+
+fn collect_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        if path.is_dir() {
+            out.push(path.clone());
+            collect_files(&path, out);
+        } else {
+            out.push(path);
+        }
+    }
+}
+
+pub fn client() -> reqwest::Client {
+    reqwest::Client::builder()
+        .timeout(Duration::from_secs(60))
+        .build()
+        .expect("HTTP client")
+}
+
+/// `POST /v1/jobs` with the bytes as the `video` part.
+pub async fn upload_bytes(
+    client: &reqwest::Client,
+    base: &str,
+    bytes: Vec<u8>,
+    filename: &str,
+    metadata: Option<&str>,
+    idempotency_key: Option<&str>,
+) -> reqwest::Response {
+    let mut form = Form::new().part(
+        "video",
+        Part::bytes(bytes)
+            .file_name(filename.to_owned())
+            .mime_str("video/mp4")
+            .unwrap(),
+    );
+    if let Some(metadata) = metadata {
+        form = form.part(
+            "metadata",
+            Part::text(metadata.to_owned())
+                .mime_str("application/json")
+                .unwrap(),
+        );
+    }
+    let mut request = client.post(format!("{base}/v1/jobs")).multipart(form);
+    if let Some(key) = idempotency_key {
+        request = request.header("Idempotency-Key", key);
+    }
+    request.send().await.expect("upload request")
+}
+
+pub async fn upload(
+    client: &reqwest::Client,
+    base: &str,
+    clip: &Path,
+    metadata: Option<&str>,
+) -> reqwest::Response {
+    let bytes = std::fs::read(clip).expect("clip bytes");
+    let name = clip.file_name().unwrap().to_string_lossy().into_owned();
+    upload_bytes(client, base, bytes, &name, metadata, None).await
+}
+
+/// Uploads and expects 202; returns the job id.
+pub async fn submit(client: &reqwest::Client, base: &str, clip: &Path) -> String {
+    let response = upload(client, base, clip, None).await;
+    let status = response.status();
+    let body: Value = response.json().await.expect("JSON body");
+    assert_eq!(status, 202, "upload refused: {body}");
+    body["id"].as_str().expect("job id").to_owned()
+}
+
+/// The error code of a JSON error response, checking its status.
+pub async fn expect_error(response: reqwest::Response, status: u16) -> Value {
+    let got = response.status().as_u16();
+    let body: Value = response.json().await.expect("JSON error body");
+    assert_eq!(got, status, "unexpected status, body {body}");
+    assert!(body["error"]["code"].is_string(), "no error code in {body}");
+    assert!(
+        body["error"]["message"].is_string(),
+        "no error message in {body}"
+    );
+    body["error"].clone()
+}
+
+pub async fn get_job(client: &reqwest::Client, base: &str, id: &str) -> Value {
+    let response = client
+        .get(format!("{base}/v1/jobs/{id}"))
+        .send()
+        .await
+        .expect("GET job");
+    assert_eq!(response.status(), 200);
+    response.json().await.expect("job JSON")
+}
+
+/// Polls a job until it reaches a final state.
+pub async fn wait_finished(
+    client: &reqwest::Client,
+    base: &str,
+    id: &str,
+    limit: Duration,
+) -> Value {
+    let started = Instant::now();
+    loop {
+        let job = get_job(client, base, id).await;
+        if matches!(
+            job["status"].as_str(),
+            Some("succeeded" | "failed" | "canceled")
+        ) {
+            return job;
+        }
+        assert!(
+            started.elapsed() < limit,
+            "job {id} not finished after {limit:?}: {job}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// Polls a job until it is running.
+pub async fn wait_running(client: &reqwest::Client, base: &str, id: &str, limit: Duration) {
+    let started = Instant::now();
+    loop {
+        let job = get_job(client, base, id).await;
+        match job["status"].as_str() {
+            Some("running") => return,
+            Some("queued") => {}
+            other => panic!("job {id} went {other:?} before it was seen running: {job}"),
+        }
+        assert!(started.elapsed() < limit, "job {id} never started: {job}");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
+pub async fn list_jobs(client: &reqwest::Client, base: &str, query: &str) -> Value {
+    let response = client
+        .get(format!("{base}/v1/jobs{query}"))
+        .send()
+        .await
+        .expect("GET jobs");
+    assert_eq!(response.status(), 200);
+    response.json().await.expect("job list JSON")
+}
