@@ -315,6 +315,17 @@ async fn a_clip_uploaded_through_the_dashboard_is_measured_and_shown() {
             .await;
         assert_eq!(unlabelled, json!([]), "form controls without a label");
 
+        // How results are summarised in the list (the page's own functions).
+        let notes = browser
+            .script(
+                "return [resultNotes({status: 'ambiguous', candidates: [{}, {}, {}], \
+                 flags: ['symmetric_object']}), rpmText({rpm: 59.987, rpm_uncertainty: 0.05})];",
+            )
+            .await;
+        assert_eq!(
+            notes,
+            json!([["ambiguous — 3 candidates", "symmetric object"], "59.987 ± 0.050 RPM"])
+        );
         // Without a clip the form says so at the file field and moves focus there.
         browser.click("#upload-button").await;
         browser
@@ -430,6 +441,23 @@ async fn a_clip_uploaded_through_the_dashboard_is_measured_and_shown() {
         assert_eq!(panes, json!(["none", "none", "block"]), "only the job on a phone");
         browser
             .full_page_screenshot(&artifacts.join("dashboard-phone.png"))
+            .await;
+        // Back to the list: on a phone it replaces the job view.
+        browser.script("location.hash = '#/'; return null;").await;
+        browser
+            .wait_for(
+                "the phone list",
+                "getComputedStyle(document.getElementById('jobs-pane')).display === 'block' \
+                 && getComputedStyle(document.getElementById('job-pane')).display === 'none'",
+                Duration::from_secs(10),
+            )
+            .await;
+        let width = browser
+            .script("return document.documentElement.scrollWidth;")
+            .await;
+        assert_eq!(width, 390, "the phone list is wider than the screen");
+        browser
+            .full_page_screenshot(&artifacts.join("dashboard-phone-list.png"))
             .await;
         browser
             .cdp("Emulation.clearDeviceMetricsOverride", json!({}))

@@ -209,3 +209,89 @@ mod tests {
         assert_eq!(refine_axis(&frames, &outline, 600.0), None);
     }
 }
+
+/// The image of the rotation axis that makes frames a good part of a turn apart agree best
+/// (their difference pictures, so nothing static takes part), searched on a grid inside the
+/// outline under its perspective map. Slower than [`refine_axis`] but judged by the very
+/// thing the measurement relies on; `None` when the clip turns too little between frames.
+pub fn axis_by_agreement(
+    frames: &[Frame],
+    outline: &EllipseParams,
+    rate_deg_s: f64,
+) -> Option<(f64, f64)> {
+    use super::polar::{PolarCorrelator, PolarGrid, frame_differences, peaks};
+    if frames.len() < 8 {
+        return None;
+    }
+    let dt = (frames[frames.len() - 1].t_s - frames[0].t_s) / (frames.len() - 1) as f64;
+    let step = (rate_deg_s * dt).abs();
+    if step < 1.0 {
+        return None;
+    }
+    // Pairs about a third of a turn apart (at least a frame, at most half the frames).
+    let lag = ((120.0 / step).round() as usize).clamp(1, frames.len() / 2);
+    let starts: Vec<usize> = (0..frames.len() - lag - 1)
+        .step_by(((frames.len() - lag) / 8).max(1))
+        .take(8)
+        .collect();
+    let score = |axis: (f64, f64)| -> f64 {
+        let Some(map) = PlaneMap::from_ellipse_and_axis(outline, axis) else {
+            return 0.0;
+        };
+        let correlator = PolarCorrelator::new(PolarGrid {
+            map,
+            radius_px: map.plane_radius(outline),
+            ring: (0.3, 0.95),
+            rings: 12,
+            angles: 256,
+        });
+        let mut total = 0.0;
+        for &s in &starts {
+            let spectra: Vec<_> = [s, s + 1, s + lag, s + lag + 1]
+                .iter()
+                .map(|&i| correlator.spectra(&frames[i]))
+                .collect();
+            let differences = frame_differences(&spectra);
+            let correlation = correlator.correlate(&differences[0], &differences[2]);
+            total += peaks(&correlation, 1, 1.0)
+                .first()
+                .map(|p| p.score)
+                .unwrap_or(0.0);
+        }
+        total / starts.len().max(1) as f64
+    };
+    let grid_step = 0.05 * outline.a;
+    let mut best_axis = (outline.cx, outline.cy);
+    let mut best = score(best_axis);
+    for iy in -5..=5 {
+        for ix in -5..=5 {
+            let axis = (
+                outline.cx + ix as f64 * grid_step,
+                outline.cy + iy as f64 * grid_step,
+            );
+            let value = score(axis);
+            if value > best {
+                best = value;
+                best_axis = axis;
+            }
+        }
+    }
+    let mut step = grid_step / 2.0;
+    while step > 0.2 {
+        let mut improved = false;
+        for (dx, dy) in [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)] {
+            let axis = (best_axis.0 + dx, best_axis.1 + dy);
+            let value = score(axis);
+            if value > best + 1e-6 {
+                best = value;
+                best_axis = axis;
+                improved = true;
+                break;
+            }
+        }
+        if !improved {
+            step /= 2.0;
+        }
+    }
+    Some(best_axis)
+}

@@ -89,9 +89,10 @@ pub fn analysed_frame(
     } else {
         0.1
     };
-    // The pipeline takes the first frame at or after the window start (within 1 µs); one frame
-    // interval after it is enough for the decoder to find that frame and stop.
-    let window = TimeWindow::new((start - 1e-6).max(0.0), start + interval)
+    // The pipeline takes the first frame at or after the window start (within 1 µs); a few frame
+    // intervals after it are enough for the decoder to find that frame (even after a dropped
+    // one) and stop.
+    let window = TimeWindow::new((start - 1e-6).max(0.0), start + 4.0 * interval)
         .map_err(EngineError::InvalidOptions)?;
     let decoded = decode::decode(
         clip,

@@ -209,8 +209,8 @@ function jobItem(job) {
     },
       badge(job.status, job.progress),
       el("span", { class: "job-rpm", text: summary }),
-      el("time", { class: "job-time", datetime: job.created_at, text: timeText(job.created_at) }),
       el("span", { class: "job-name", text: jobName(job) }),
+      el("time", { class: "job-time", datetime: job.created_at, text: timeText(job.created_at) }),
       notes.length ? el("span", { class: "job-flags", text: notes.join(" · ") }) : null,
     ));
 }
