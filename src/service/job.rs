@@ -88,6 +88,8 @@ pub struct JobRecord {
     pub metadata: Value,
     pub result: Option<Value>,
     pub error: Option<JobError>,
+    /// Capture warnings judged at upload: a JSON array of `{code, message}`.
+    pub warnings: Value,
 }
 
 impl JobRecord {
@@ -118,6 +120,7 @@ impl JobRecord {
                 "size_bytes": self.upload_bytes,
                 "clip": self.clip_info,
             },
+            "warnings": self.warnings,
             "result": self.result,
             "error": self.error.as_ref().map(|e| json!({"code": e.code, "message": e.message})),
             "links": {

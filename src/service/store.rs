@@ -25,11 +25,18 @@ pub struct Migration {
 
 /// Every migration, oldest first. A new file in `migrations/` gets a line here (a unit test
 /// checks the two agree).
-pub const MIGRATIONS: &[Migration] = &[Migration {
-    version: 1,
-    name: "0001_jobs",
-    sql: include_str!("../../migrations/0001_jobs.sql"),
-}];
+pub const MIGRATIONS: &[Migration] = &[
+    Migration {
+        version: 1,
+        name: "0001_jobs",
+        sql: include_str!("../../migrations/0001_jobs.sql"),
+    },
+    Migration {
+        version: 2,
+        name: "0002_upload_warnings",
+        sql: include_str!("../../migrations/0002_upload_warnings.sql"),
+    },
+];
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -56,6 +63,8 @@ pub struct NewJob {
     pub clip_file: String,
     pub clip_info: Value,
     pub metadata: Value,
+    /// The capture warnings judged from the metadata and the probed clip (a JSON array).
+    pub warnings: Value,
 }
 
 /// A job's final state as a worker reports it.
@@ -94,7 +103,7 @@ const IDLE_CONNECTIONS: usize = 8;
 const JOB_COLUMNS: &str = "seq, id, status, revision, progress, created_at, started_at, \
     finished_at, attempts, cancel_requested, idempotency_key, request_fingerprint, \
     upload_filename, upload_bytes, clip_file, clip_info_json, metadata_json, result_json, \
-    error_code, error_message";
+    error_code, error_message, warnings_json";
 
 pub struct Store {
     path: PathBuf,
@@ -151,8 +160,9 @@ impl Store {
         self.with_conn(|conn| {
             let inserted = conn.execute(
                 "INSERT INTO jobs (id, status, created_at, idempotency_key, request_fingerprint, \
-                 upload_filename, upload_bytes, clip_file, clip_info_json, metadata_json) \
-                 VALUES (?1, 'queued', ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9) \
+                 upload_filename, upload_bytes, clip_file, clip_info_json, metadata_json, \
+                 warnings_json) \
+                 VALUES (?1, 'queued', ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10) \
                  ON CONFLICT (idempotency_key) DO NOTHING",
                 params![
                     job.id.to_string(),
@@ -164,6 +174,7 @@ impl Store {
                     job.clip_file,
                     job.clip_info.to_string(),
                     job.metadata.to_string(),
+                    job.warnings.to_string(),
                 ],
             )?;
             if inserted == 0 {
@@ -487,6 +498,7 @@ fn read_job(row: &Row<'_>) -> rusqlite::Result<Result<JobRecord, StoreError>> {
     let result: Option<String> = row.get(17)?;
     let error_code: Option<String> = row.get(18)?;
     let error_message: Option<String> = row.get(19)?;
+    let warnings: String = row.get(20)?;
     let seq: i64 = row.get(0)?;
     let revision: i64 = row.get(3)?;
     let progress: f64 = row.get(4)?;
@@ -524,6 +536,7 @@ fn read_job(row: &Row<'_>) -> rusqlite::Result<Result<JobRecord, StoreError>> {
                 code,
                 message: error_message.unwrap_or_default(),
             }),
+            warnings: parse_json(&warnings)?,
         })
     })())
 }
@@ -544,6 +557,7 @@ mod tests {
             clip_file: "clip.mp4".into(),
             clip_info: json!({"width": 320}),
             metadata: json!({}),
+            warnings: json!([{"code": "clip_too_short", "message": "short"}]),
         }
     }
 
