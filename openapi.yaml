@@ -764,7 +764,7 @@ components:
     Job:
       type: object
       required: [id, status, progress, created_at, started_at, finished_at, attempts,
-                 cancel_requested, metadata, input, result, error, links]
+                 cancel_requested, metadata, input, warnings, result, error, links]
       properties:
         id: {type: string, format: uuid}
         status: {$ref: '#/components/schemas/JobStatus'}
@@ -784,6 +784,22 @@ components:
             filename: {type: [string, 'null']}
             size_bytes: {type: integer}
             clip: {$ref: '#/components/schemas/ClipInfo'}
+        warnings:
+          type: array
+          description: |
+            Why a good measurement is unlikely, judged when the upload is accepted from the
+            metadata (`fps`, `exposure_ns`, `expected_rpm`, `blade_count`, the `roi`'s shorter
+            side as the object's diameter) and the probed clip (measured frame rate, picture
+            size, duration, frames). Only known facts are judged: a missing fact never warns.
+            The job is still measured. Codes seen here: `aliasing_risk`, `motion_blur_risk`,
+            `clip_too_short`, `object_too_small`, `low_frame_rate`, `frame_rate_mismatch`.
+            Empty for jobs accepted before the service made these checks.
+          items: {$ref: '#/components/schemas/CaptureWarning'}
+          example:
+            - code: aliasing_risk
+              message: >-
+                At 30.0 fps a 3-arm object aliases from 300 RPM, inside the expected range up to
+                500 RPM: mark one arm when filming (the limit is then 900 RPM).
         result:
           oneOf:
             - {$ref: '#/components/schemas/Result'}
@@ -1119,7 +1135,7 @@ components:
 
     CaptureWarning:
       type: object
-      description: A warning about how a clip is (or would be) filmed; also attached to job results.
+      description: A warning about how a clip is (or would be) filmed; also on jobs (`Job.warnings`).
       required: [code, message]
       properties:
         code:

@@ -21,7 +21,7 @@ use super::polar::{
     Channels, PolarCorrelator, PolarGrid, PolarSpectra, frame_differences, symmetry_score,
 };
 use super::rectify::{PlaneMap, Rectification};
-use super::refine::{axis_by_agreement, refine_axis};
+use super::refine::{geometry_by_agreement, refine_axis};
 use super::similarity::repeat_period_frames;
 use super::stats::median;
 use super::track::{Tracker, grid_points};
@@ -256,7 +256,9 @@ impl Engine {
                 if let Some(axis) = refine_axis(&frames, &outline, rate) {
                     attempt(outline, axis, &mut best, &mut polar_ms);
                 }
-                if let Some(axis) = axis_by_agreement(&frames[window.clone()], &outline, rate) {
+                if let Some((outline, axis)) =
+                    geometry_by_agreement(&frames[window.clone()], &outline, rate)
+                {
                     attempt(outline, axis, &mut best, &mut polar_ms);
                 }
             }

@@ -210,15 +210,16 @@ mod tests {
     }
 }
 
-/// The image of the rotation axis that makes frames a good part of a turn apart agree best
-/// (their difference pictures, so nothing static takes part), searched on a grid inside the
-/// outline under its perspective map. Slower than [`refine_axis`] but judged by the very
-/// thing the measurement relies on; `None` when the clip turns too little between frames.
-pub fn axis_by_agreement(
+/// The outline and the image of the rotation axis that make frames a good part of a turn
+/// apart agree best (their difference pictures, so nothing static takes part): the axis on a
+/// grid inside the outline, then axis and outline shape polished together under the
+/// perspective map. Slower than [`refine_axis`] but judged by the very thing the measurement
+/// relies on; `None` when the clip turns too little between frames.
+pub fn geometry_by_agreement(
     frames: &[Frame],
     outline: &EllipseParams,
     rate_deg_s: f64,
-) -> Option<(f64, f64)> {
+) -> Option<(EllipseParams, (f64, f64))> {
     use super::polar::{PolarCorrelator, PolarGrid, frame_differences, peaks};
     if frames.len() < 8 {
         return None;
@@ -234,13 +235,20 @@ pub fn axis_by_agreement(
         .step_by(((frames.len() - lag) / 8).max(1))
         .take(8)
         .collect();
-    let score = |axis: (f64, f64)| -> f64 {
-        let Some(map) = PlaneMap::from_ellipse_and_axis(outline, axis) else {
+    // Parameters: axis x, axis y, ln(b/a), orientation.
+    let shape = |p: &[f64; 4]| EllipseParams {
+        b: outline.a * p[2].exp().min(1.0),
+        theta: p[3],
+        ..*outline
+    };
+    let score = |p: &[f64; 4]| -> f64 {
+        let ellipse = shape(p);
+        let Some(map) = PlaneMap::from_ellipse_and_axis(&ellipse, (p[0], p[1])) else {
             return 0.0;
         };
         let correlator = PolarCorrelator::new(PolarGrid {
             map,
-            radius_px: map.plane_radius(outline),
+            radius_px: map.plane_radius(&ellipse),
             ring: (0.3, 0.95),
             rings: 12,
             angles: 256,
@@ -261,37 +269,54 @@ pub fn axis_by_agreement(
         total / starts.len().max(1) as f64
     };
     let grid_step = 0.05 * outline.a;
-    let mut best_axis = (outline.cx, outline.cy);
-    let mut best = score(best_axis);
+    let start = [
+        outline.cx,
+        outline.cy,
+        (outline.b / outline.a).ln(),
+        outline.theta,
+    ];
+    let mut point = start;
+    let mut best = score(&point);
     for iy in -5..=5 {
         for ix in -5..=5 {
-            let axis = (
+            let trial = [
                 outline.cx + ix as f64 * grid_step,
                 outline.cy + iy as f64 * grid_step,
-            );
-            let value = score(axis);
+                start[2],
+                start[3],
+            ];
+            let value = score(&trial);
             if value > best {
                 best = value;
-                best_axis = axis;
+                point = trial;
             }
         }
     }
-    let mut step = grid_step / 2.0;
-    while step > 0.2 {
+    let mut steps = [grid_step / 2.0, grid_step / 2.0, 0.04, 0.05];
+    let final_steps = [0.2, 0.2, 0.004, 0.005];
+    for _ in 0..60 {
         let mut improved = false;
-        for (dx, dy) in [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)] {
-            let axis = (best_axis.0 + dx, best_axis.1 + dy);
-            let value = score(axis);
-            if value > best + 1e-6 {
-                best = value;
-                best_axis = axis;
-                improved = true;
-                break;
+        for axis in 0..4 {
+            for direction in [1.0, -1.0] {
+                let mut trial = point;
+                trial[axis] += direction * steps[axis];
+                let value = score(&trial);
+                if value > best + 1e-6 {
+                    best = value;
+                    point = trial;
+                    improved = true;
+                    break;
+                }
             }
         }
         if !improved {
-            step /= 2.0;
+            if steps.iter().zip(&final_steps).all(|(s, f)| s <= f) {
+                break;
+            }
+            for (s, f) in steps.iter_mut().zip(&final_steps) {
+                *s = (*s * 0.5).max(*f * 0.5);
+            }
         }
     }
-    Some(best_axis)
+    Some((shape(&point), (point[0], point[1])))
 }

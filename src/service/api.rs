@@ -32,6 +32,7 @@ use super::store::{CancelOutcome, NewJob, Store};
 use super::upload::{self, Upload};
 use super::worker::WorkerBoard;
 use crate::engine::{ClipInfo, EngineError};
+use crate::guidance::assess_upload;
 
 /// Shared by every handler. Cheap to clone.
 #[derive(Clone)]
@@ -278,6 +279,7 @@ async fn receive_job(state: &AppState, request: Request) -> Result<Response, Api
 
     let clip_info = probe(state, &upload).await?;
     upload.metadata.check_against_clip(&clip_info)?;
+    let warnings = assess_upload(&upload.metadata.upload_facts(&clip_info));
 
     let Some(reservation) = shared.queue.try_reserve() else {
         return Err(queue_full(state));
@@ -295,6 +297,8 @@ async fn receive_job(state: &AppState, request: Request) -> Result<Response, Api
         clip_info: serde_json::to_value(&clip_info)
             .map_err(|e| ApiError::Internal(format!("serialising clip info: {e}")))?,
         metadata: upload.metadata.to_json(),
+        warnings: serde_json::to_value(&warnings)
+            .map_err(|e| ApiError::Internal(format!("serialising warnings: {e}")))?,
     };
     let data = shared.data.clone();
     let store = Arc::clone(&shared.store);
@@ -328,7 +332,12 @@ async fn receive_job(state: &AppState, request: Request) -> Result<Response, Api
         return replay(&existing, &upload.fingerprint);
     };
     reservation.commit(id);
-    tracing::info!(job_id = %id, bytes = upload.bytes, "job accepted");
+    tracing::info!(
+        job_id = %id,
+        bytes = upload.bytes,
+        warnings = warnings.len(),
+        "job accepted"
+    );
     let mut response = job_response(StatusCode::ACCEPTED, &job);
     if let Ok(location) = HeaderValue::from_str(&job.location()) {
         response.headers_mut().insert(header::LOCATION, location);

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use crate::engine::DecodeLimits;
+use crate::engine::onnx_flow::TrackerChoice;
 
 /// Log line format on stderr.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -64,6 +65,11 @@ pub struct ServeArgs {
     /// Log format on stderr (the level comes from RUST_LOG, default `info`).
     #[arg(long, env = "SPINRATE_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
+
+    /// The point tracker every worker uses; built (library and model loaded) before the
+    /// port is bound, so a broken setup fails start-up rather than every job.
+    #[command(flatten)]
+    pub tracker: TrackerChoice,
 }
 
 /// The validated configuration.

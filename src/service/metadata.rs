@@ -5,6 +5,7 @@
 use serde_json::{Map, Value, json};
 
 use crate::engine::{ClipInfo, DecodeLimits, MeasureOptions, Method, Roi, RpmRange, TimeWindow};
+use crate::guidance::UploadFacts;
 
 /// Largest accepted `metadata` part; real ones are a few hundred bytes.
 pub const MAX_METADATA_BYTES: usize = 64 * 1024;
@@ -144,6 +145,26 @@ impl JobMetadata {
             ));
         }
         Ok(())
+    }
+
+    /// What this metadata and the probed clip say about how the clip was filmed, for the
+    /// upload checks. The clip's own timestamps give the measured rate; the metadata's `fps`
+    /// is preferred as the nominal one because it is what the camera was set to.
+    pub fn upload_facts(&self, clip: &ClipInfo) -> UploadFacts {
+        UploadFacts {
+            nominal_fps: self.fps.or(clip.nominal_fps),
+            measured_fps: Some(clip.measured_fps),
+            exposure_ns: self.exposure_ns,
+            width: clip.width,
+            height: clip.height,
+            duration_s: clip.duration_s,
+            frame_count: Some(clip.frame_count as u64),
+            expected_rpm: self.expected_rpm,
+            blade_count: self.blade_count,
+            object_radius_px: self
+                .roi
+                .map(|roi| f64::from(roi.width.min(roi.height)) / 2.0),
+        }
     }
 
     /// The engine options this metadata asks for, under the service's limits.

@@ -38,6 +38,8 @@ pub use config::{Config, LogFormat, ServeArgs};
 pub use worker::{FinishedJob, JobHook, JobOutcome};
 
 use crate::engine::Engine;
+use crate::engine::onnx_flow::build_tracker;
+use crate::engine::track::Tracker;
 use files::DataDir;
 use metrics::Metrics;
 use queue::JobQueue;
@@ -54,9 +56,12 @@ pub struct Components {
 impl Components {
     /// The production set: the built-in tracker and every finished-job hook.
     pub fn standard() -> Self {
-        let mut components = Self::with_engine(Engine::new(Box::new(
-            crate::engine::track::LucasKanade::default(),
-        )));
+        Self::standard_with_tracker(Box::new(crate::engine::track::LucasKanade::default()))
+    }
+
+    /// The production set with the configured tracker (see [`build_tracker`]).
+    pub fn standard_with_tracker(tracker: Box<dyn Tracker>) -> Self {
+        let mut components = Self::with_engine(Engine::new(tracker));
         components
             .hooks
             .push(Arc::new(pictures::DiagnosticPictures::default()));
@@ -219,6 +224,7 @@ impl RunningService {
 
 /// `spinrate serve`: runs until SIGTERM or SIGINT; returns the exit code.
 pub fn run(args: ServeArgs) -> i32 {
+    let tracker_choice = args.tracker.clone();
     let config = match Config::parse(args) {
         Ok(config) => config,
         Err(message) => {
@@ -227,6 +233,17 @@ pub fn run(args: ServeArgs) -> i32 {
         }
     };
     init_logging(config.log_format);
+    // Before the data directory and the port: a missing runtime library or model is a
+    // configuration error, reported once here instead of failing every job.
+    let tracker = match build_tracker(&tracker_choice) {
+        Ok(tracker) => tracker,
+        Err(error) => {
+            tracing::error!(code = error.code(), %error, "cannot set up the tracker");
+            eprintln!("spinrate serve: {}: {error}", error.code());
+            return 2;
+        }
+    };
+    tracing::info!(tracker = %tracker.name(), "tracker ready");
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .thread_name("spinrate-http")
@@ -239,7 +256,7 @@ pub fn run(args: ServeArgs) -> i32 {
         }
     };
     runtime.block_on(async {
-        let service = match start(config, Components::standard()).await {
+        let service = match start(config, Components::standard_with_tracker(tracker)).await {
             Ok(service) => service,
             Err(error) => {
                 tracing::error!(%error, "cannot start");

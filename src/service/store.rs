@@ -611,6 +611,36 @@ mod tests {
     }
 
     #[test]
+    fn jobs_stored_before_the_warnings_column_read_as_having_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("db.sqlite");
+        let conn = Connection::open(&path).unwrap();
+        conn.execute_batch(
+            "CREATE TABLE schema_migrations (\
+                 version INTEGER PRIMARY KEY, name TEXT NOT NULL, applied_at TEXT NOT NULL);\
+             INSERT INTO schema_migrations VALUES (1, '0001_jobs', 'x');",
+        )
+        .unwrap();
+        conn.execute_batch(MIGRATIONS[0].sql).unwrap();
+        let old_id = Uuid::now_v7();
+        conn.execute(
+            "INSERT INTO jobs (id, status, created_at, request_fingerprint, upload_bytes, \
+             clip_file, clip_info_json, metadata_json) \
+             VALUES (?1, 'queued', 't', 'f', 1, 'clip.mp4', '{}', '{}')",
+            [old_id.to_string()],
+        )
+        .unwrap();
+        drop(conn);
+
+        let store = Store::open(&path).unwrap();
+        assert_eq!(store.get(old_id).unwrap().unwrap().warnings, json!([]));
+        let new = new_job(None);
+        let stored = store.insert(&new).unwrap().unwrap();
+        assert_eq!(stored.warnings, new.warnings);
+        assert_eq!(stored.to_json()["warnings"], new.warnings);
+    }
+
+    #[test]
     fn a_job_runs_through_its_states_once() {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open(&dir.path().join("db.sqlite")).unwrap();

@@ -428,6 +428,14 @@ function renderJob(job) {
   }
   body.push(statusRow);
 
+  // Judged at upload from the metadata and the clip: why this measurement may be poor.
+  const captureWarnings = job.warnings || [];
+  if (captureWarnings.length) {
+    body.push(el("h3", { text: "How the clip was filmed" }),
+      el("ul", { class: "flag-list", id: "capture-warnings" }, captureWarnings.map((w) =>
+        el("li", { "data-code": w.code, text: w.message }))));
+  }
+
   if (job.status === "succeeded" && job.result) {
     const result = job.result;
     const d = decimalsFor(result.rpm_uncertainty);
