@@ -21,7 +21,7 @@ use super::polar::{
     Channels, PolarCorrelator, PolarGrid, PolarSpectra, frame_differences, symmetry_score,
 };
 use super::rectify::{PlaneMap, Rectification};
-use super::refine::{geometry_by_agreement, refine_axis};
+use super::refine::geometry_by_agreement;
 use super::similarity::repeat_period_frames;
 use super::stats::median;
 use super::track::{Tracker, grid_points};
@@ -182,6 +182,7 @@ impl Engine {
         // of its two frames; the window's differences are those between its frames.
         let diff_times: Vec<f64> = times.windows(2).map(|w| 0.5 * (w[0] + w[1])).collect();
         let diff_window = window.start..window.end - 1;
+        let window_diff_times: Vec<f64> = diff_times[diff_window.clone()].to_vec();
         let mut polar = None;
         let mut spectra_store = None;
         let mut object = object;
@@ -214,13 +215,15 @@ impl Engine {
                 let Some(map) = PlaneMap::from_ellipse_and_axis(&outline, axis) else {
                     return;
                 };
-                let (correlator, spectra) = polar_spectra(map, map.plane_radius(&outline), &frames);
+                // Judge on the window alone; the whole clip is rectified once, for the winner.
+                let (correlator, spectra) =
+                    polar_spectra(map, map.plane_radius(&outline), &frames[window.clone()]);
                 let started = Instant::now();
                 let outcome = run_polar(
                     &correlator,
                     &spectra,
-                    &diff_times,
-                    diff_window.clone(),
+                    &window_diff_times,
+                    0..window_diff_times.len(),
                     options,
                 );
                 *polar_ms += ms(started);
@@ -236,8 +239,6 @@ impl Engine {
                         axis,
                         map,
                         score,
-                        correlator,
-                        spectra,
                         outcome,
                     });
                 }
@@ -253,9 +254,6 @@ impl Engine {
                 Some((b.outline, rate))
             });
             if let Some((outline, rate)) = rough {
-                if let Some(axis) = refine_axis(&frames, &outline, rate) {
-                    attempt(outline, axis, &mut best, &mut polar_ms);
-                }
                 if let Some((outline, axis)) =
                     geometry_by_agreement(&frames[window.clone()], &outline, rate)
                 {
@@ -266,7 +264,11 @@ impl Engine {
             timings.insert("angle".to_string(), polar_ms);
             if let Some(b) = best {
                 polar = b.outcome;
-                spectra_store = Some((b.correlator, b.spectra));
+                spectra_store = Some(polar_spectra(
+                    b.map,
+                    b.map.plane_radius(&b.outline),
+                    &frames,
+                ));
                 object = Some(b.outline);
                 plane_map = Some(b.map);
                 rotation_axis = Some(b.axis);
@@ -293,9 +295,9 @@ impl Engine {
             .as_ref()
             .map(|p| decide(p, tracks_rate, options, frame_interval));
         let polar_rate = decision.as_ref().and_then(|d| d.chosen.clone());
-        let polar_window_rate = polar_rate
-            .as_ref()
-            .and_then(|h| hypothesis_window_rate(h, &diff_times, diff_window.clone()));
+        let polar_window_rate = polar_rate.as_ref().and_then(|h| {
+            hypothesis_window_rate(h, &window_diff_times, 0..window_diff_times.len())
+        });
         methods.push(MethodEstimate {
             method: "polar".into(),
             rpm: polar_window_rate.map(|(r, _)| r.abs() / 6.0),
@@ -654,8 +656,6 @@ struct GeometryAttempt {
     axis: (f64, f64),
     map: PlaneMap,
     score: f64,
-    correlator: PolarCorrelator,
-    spectra: Vec<PolarSpectra>,
     outcome: Option<PolarOutcome>,
 }
 
