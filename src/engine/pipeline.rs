@@ -332,49 +332,42 @@ impl Engine {
         });
 
         // The answer.
+        let tracks_answer = |r: TrackRate| {
+            (
+                Some(r.rate_deg_s.abs() / 6.0),
+                Some(r.standard_error / 6.0),
+                Status::Ok,
+                vec![Candidate {
+                    rpm: r.rate_deg_s.abs() / 6.0,
+                    score: 1.0,
+                    origin: CandidateOrigin::Measured,
+                }],
+                Some(r.rate_deg_s),
+            )
+        };
+        let no_answer = (None, None, Status::Failed, Vec::new(), None);
         let (mut rpm, mut rpm_uncertainty, mut status, mut candidates, chosen_rate_deg_s) =
             match options.method {
-                Method::Tracks => match tracks_rate {
-                    Some(r) => (
-                        Some(r.rate_deg_s.abs() / 6.0),
-                        Some(r.standard_error / 6.0),
-                        Status::Ok,
-                        vec![Candidate {
-                            rpm: r.rate_deg_s.abs() / 6.0,
-                            score: 1.0,
-                            origin: CandidateOrigin::Measured,
-                        }],
-                        Some(r.rate_deg_s),
-                    ),
-                    None => (None, None, Status::Failed, Vec::new(), None),
-                },
-                Method::Polar | Method::Fused => match (&decision, polar_window_rate) {
-                    (Some(d), Some((rate, error))) => (
-                        Some(rate.abs() / 6.0),
-                        Some(error / 6.0),
-                        d.status,
-                        d.candidates.clone(),
-                        Some(rate),
-                    ),
-                    _ if options.method == Method::Fused && tracks_rate.is_some() => {
-                        let r = tracks_rate.expect("checked");
-                        notes.push(
-                            "polar correlation failed; the answer is the tracks method's".into(),
-                        );
-                        (
-                            Some(r.rate_deg_s.abs() / 6.0),
-                            Some(r.standard_error / 6.0),
-                            Status::Ok,
-                            vec![Candidate {
-                                rpm: r.rate_deg_s.abs() / 6.0,
-                                score: 1.0,
-                                origin: CandidateOrigin::Measured,
-                            }],
-                            Some(r.rate_deg_s),
-                        )
+                Method::Tracks => tracks_rate.map(tracks_answer).unwrap_or(no_answer),
+                Method::Polar | Method::Fused => {
+                    match (&decision, polar_window_rate, tracks_rate) {
+                        (Some(d), Some((rate, error)), _) => (
+                            Some(rate.abs() / 6.0),
+                            Some(error / 6.0),
+                            d.status,
+                            d.candidates.clone(),
+                            Some(rate),
+                        ),
+                        (_, _, Some(r)) if options.method == Method::Fused => {
+                            notes.push(
+                                "polar correlation failed; the answer is the tracks method's"
+                                    .into(),
+                            );
+                            tracks_answer(r)
+                        }
+                        _ => no_answer,
                     }
-                    _ => (None, None, Status::Failed, Vec::new(), None),
-                },
+                }
             };
         if let Some(d) = &decision {
             flags.extend(d.flags.iter().copied());
