@@ -247,18 +247,18 @@ impl Engine {
                 attempt(outline, axis, &mut best, &mut polar_ms);
             }
             control.checkpoint(0.75)?;
-            // Under perspective the axis does not image at the outline's centre: find it
-            // from the flicker picture (any rate will do to count turns).
+            // Under perspective the axis does not image at the outline's centre: search it
+            // (and polish the outline) by how well frames agree, starting from the best
+            // candidate and its speed (a rough one will do to choose frame pairs).
             let rough = best.as_ref().and_then(|b| {
                 let rate = b.outcome.as_ref()?.hypotheses.first()?.model.omega;
                 Some((b.outline, rate))
             });
-            if let Some((outline, rate)) = rough {
-                if let Some((outline, axis)) =
+            if let Some((outline, rate)) = rough
+                && let Some((outline, axis)) =
                     geometry_by_agreement(&frames[window.clone()], &outline, rate)
-                {
-                    attempt(outline, axis, &mut best, &mut polar_ms);
-                }
+            {
+                attempt(outline, axis, &mut best, &mut polar_ms);
             }
             timings.insert("rectify".to_string(), ms(stage) - polar_ms);
             timings.insert("angle".to_string(), polar_ms);
