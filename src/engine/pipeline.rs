@@ -182,7 +182,6 @@ impl Engine {
         // of its two frames; the window's differences are those between its frames.
         let diff_times: Vec<f64> = times.windows(2).map(|w| 0.5 * (w[0] + w[1])).collect();
         let diff_window = window.start..window.end - 1;
-        let window_diff_times: Vec<f64> = diff_times[diff_window.clone()].to_vec();
         let mut polar = None;
         let mut spectra_store = None;
         let mut object = object;
@@ -215,15 +214,15 @@ impl Engine {
                 let Some(map) = PlaneMap::from_ellipse_and_axis(&outline, axis) else {
                     return;
                 };
-                // Judge on the window alone; the whole clip is rectified once, for the winner.
-                let (correlator, spectra) =
-                    polar_spectra(map, map.plane_radius(&outline), &frames[window.clone()]);
+                // Judged on the whole clip: over the window alone, a symmetric object's
+                // look-alike speeds score too close to the true one.
+                let (correlator, spectra) = polar_spectra(map, map.plane_radius(&outline), &frames);
                 let started = Instant::now();
                 let outcome = run_polar(
                     &correlator,
                     &spectra,
-                    &window_diff_times,
-                    0..window_diff_times.len(),
+                    &diff_times,
+                    diff_window.clone(),
                     options,
                 );
                 *polar_ms += ms(started);
@@ -239,6 +238,8 @@ impl Engine {
                         axis,
                         map,
                         score,
+                        correlator,
+                        spectra,
                         outcome,
                     });
                 }
@@ -264,11 +265,7 @@ impl Engine {
             timings.insert("angle".to_string(), polar_ms);
             if let Some(b) = best {
                 polar = b.outcome;
-                spectra_store = Some(polar_spectra(
-                    b.map,
-                    b.map.plane_radius(&b.outline),
-                    &frames,
-                ));
+                spectra_store = Some((b.correlator, b.spectra));
                 object = Some(b.outline);
                 plane_map = Some(b.map);
                 rotation_axis = Some(b.axis);
@@ -295,9 +292,9 @@ impl Engine {
             .as_ref()
             .map(|p| decide(p, tracks_rate, options, frame_interval));
         let polar_rate = decision.as_ref().and_then(|d| d.chosen.clone());
-        let polar_window_rate = polar_rate.as_ref().and_then(|h| {
-            hypothesis_window_rate(h, &window_diff_times, 0..window_diff_times.len())
-        });
+        let polar_window_rate = polar_rate
+            .as_ref()
+            .and_then(|h| hypothesis_window_rate(h, &diff_times, diff_window.clone()));
         methods.push(MethodEstimate {
             method: "polar".into(),
             rpm: polar_window_rate.map(|(r, _)| r.abs() / 6.0),
@@ -649,6 +646,8 @@ struct GeometryAttempt {
     axis: (f64, f64),
     map: PlaneMap,
     score: f64,
+    correlator: PolarCorrelator,
+    spectra: Vec<PolarSpectra>,
     outcome: Option<PolarOutcome>,
 }
 
