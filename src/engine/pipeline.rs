@@ -21,7 +21,7 @@ use super::polar::{
     Channels, PolarCorrelator, PolarGrid, PolarSpectra, frame_differences, symmetry_score,
 };
 use super::rectify::{PlaneMap, Rectification};
-use super::refine::geometry_by_agreement;
+use super::refine::{geometry_by_agreement, refine_axis};
 use super::similarity::repeat_period_frames;
 use super::stats::median;
 use super::track::{Tracker, grid_points};
@@ -255,11 +255,15 @@ impl Engine {
                 let rate = b.outcome.as_ref()?.hypotheses.first()?.model.omega;
                 Some((b.outline, rate))
             });
-            if let Some((outline, rate)) = rough
-                && let Some((outline, axis)) =
+            if let Some((outline, rate)) = rough {
+                if let Some(axis) = refine_axis(&frames, &outline, rate) {
+                    attempt(outline, axis, &mut best, &mut polar_ms);
+                }
+                if let Some((outline, axis)) =
                     geometry_by_agreement(&frames[window.clone()], &outline, rate)
-            {
-                attempt(outline, axis, &mut best, &mut polar_ms);
+                {
+                    attempt(outline, axis, &mut best, &mut polar_ms);
+                }
             }
             timings.insert("rectify".to_string(), ms(stage) - polar_ms);
             timings.insert("angle".to_string(), polar_ms);
