@@ -3,11 +3,10 @@
 //! Speed targets are checked here, by figures a person reads, never by timed tests.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use crate::engine::stats::median;
-use crate::engine::{JobControl, MeasureOptions, Method, TimeWindow, decode};
+use crate::engine::{MeasureOptions, Method, TimeWindow, decode};
 
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
@@ -83,11 +82,6 @@ pub fn run(args: BenchArgs) -> i32 {
         method: args.method,
         ..MeasureOptions::default()
     };
-    let cancel = AtomicBool::new(false);
-    let control = JobControl {
-        progress: &|_| {},
-        cancel: &cancel,
-    };
     let cores = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);
@@ -120,7 +114,7 @@ pub fn run(args: BenchArgs) -> i32 {
             }
             best_bare = best_bare.min(started.elapsed().as_secs_f64() * 1e3);
             let started = Instant::now();
-            match engine.measure(clip, &options, &control) {
+            match super::estimate::measure_offline(&engine, clip, &options) {
                 Ok(m) => {
                     let wall = started.elapsed().as_secs_f64() * 1e3;
                     if best.as_ref().is_none_or(|(w, _)| wall < *w) {

@@ -61,6 +61,20 @@ impl EstimateArgs {
     }
 }
 
+/// Measures one clip from the command line: no progress to report, nothing cancels it.
+pub fn measure_offline(
+    engine: &Engine,
+    clip: &std::path::Path,
+    options: &MeasureOptions,
+) -> Result<Measurement, crate::engine::EngineError> {
+    let cancel = AtomicBool::new(false);
+    let control = JobControl {
+        progress: &|_| {},
+        cancel: &cancel,
+    };
+    engine.measure(clip, options, &control)
+}
+
 /// The built-in engine (classical tracker).
 pub fn builtin_engine() -> Engine {
     Engine::new(Box::new(crate::engine::track::LucasKanade::default()))
@@ -81,12 +95,7 @@ pub fn run(args: EstimateArgs) -> i32 {
             return 2;
         }
     };
-    let cancel = AtomicBool::new(false);
-    let control = JobControl {
-        progress: &|_| {},
-        cancel: &cancel,
-    };
-    match engine.measure(&args.clip, &options, &control) {
+    match measure_offline(&engine, &args.clip, &options) {
         Ok(measurement) => {
             if args.json {
                 println!(

@@ -2,10 +2,9 @@
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
-use crate::engine::{JobControl, MeasureOptions, Method, TimeWindow};
+use crate::engine::{MeasureOptions, Method, TimeWindow};
 
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
@@ -158,11 +157,6 @@ pub fn run(args: EvalArgs) -> i32 {
         method: args.method,
         ..MeasureOptions::default()
     };
-    let cancel = AtomicBool::new(false);
-    let control = JobControl {
-        progress: &|_| {},
-        cancel: &cancel,
-    };
     let mut results = Vec::new();
     println!(
         "{:<12} {:>8} {:>9} {:>7} {:<10} {:>7}  flags",
@@ -178,7 +172,7 @@ pub fn run(args: EvalArgs) -> i32 {
             continue;
         };
         let started = Instant::now();
-        let outcome = engine.measure(&path, &options, &control);
+        let outcome = super::estimate::measure_offline(&engine, &path, &options);
         let seconds = started.elapsed().as_secs_f64();
         let row = match outcome {
             Ok(m) => {
