@@ -41,6 +41,17 @@ fn relative_error(m: &Measurement, truth: f64) -> f64 {
     (rpm - truth).abs() / truth
 }
 
+/// An ambiguous answer must still list the true speed (within 0.5 %).
+fn assert_truth_among_candidates(m: &Measurement, truth: f64) {
+    assert!(
+        m.candidates
+            .iter()
+            .any(|c| (c.rpm - truth).abs() < 0.005 * truth),
+        "{truth} not in {:?}",
+        m.candidates
+    );
+}
+
 fn texture(seed: u64) -> Pattern {
     Pattern::RandomTexture { seed }
 }
@@ -202,13 +213,7 @@ fn a_symmetric_object_is_ambiguous_with_the_truth_among_candidates() {
     let m = measure(&spec, &MeasureOptions::default());
     assert_eq!(m.status, Status::Ambiguous, "{m:?}");
     assert!(m.flags.contains(&Flag::SymmetricObject), "{:?}", m.flags);
-    assert!(
-        m.candidates
-            .iter()
-            .any(|c| (c.rpm - truth).abs() < 0.005 * truth),
-        "{truth} not in {:?}",
-        m.candidates
-    );
+    assert_truth_among_candidates(&m, truth);
     // A hint that names the range picks the right one.
     let hinted = measure(
         &spec,
@@ -231,13 +236,7 @@ fn colour_markers_tell_symmetric_arms_apart_or_the_answer_says_it_cannot() {
     let m = measure(&spec, &MeasureOptions::default());
     match m.status {
         Status::Ok => assert!(relative_error(&m, truth) < 0.005, "{m:?}"),
-        Status::Ambiguous => assert!(
-            m.candidates
-                .iter()
-                .any(|c| (c.rpm - truth).abs() < 0.005 * truth),
-            "{truth} not in {:?}",
-            m.candidates
-        ),
+        Status::Ambiguous => assert_truth_among_candidates(&m, truth),
         Status::Failed => panic!("failed: {m:?}"),
     }
 }
@@ -250,13 +249,7 @@ fn near_half_a_turn_per_frame_is_flagged_as_aliased() {
     let m = measure(&spec, &MeasureOptions::default());
     assert_eq!(m.status, Status::Ambiguous, "{m:?}");
     assert!(m.flags.contains(&Flag::Aliased), "{:?}", m.flags);
-    assert!(
-        m.candidates
-            .iter()
-            .any(|c| (c.rpm - truth).abs() < 0.005 * truth),
-        "{truth} not in {:?}",
-        m.candidates
-    );
+    assert_truth_among_candidates(&m, truth);
     // Beyond half a turn the pictures are those of a slower backward turn: 1.2 turns per
     // frame look like 0.2 — the true speed must still be listed as an alias.
     let beyond = base(2160.0);

@@ -315,49 +315,47 @@ pub fn summarise(rows: &[EvalRow], split_rpm: f64) -> String {
 
 fn write_reports(dir: &Path, rows: &[EvalRow], summary: &str) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
-    let mut csv = String::from(
-        "video,object,view_angle_deg,gt_rpm,rpm,rpm_uncertainty,error_percent,status,flags,seconds,tracks_rpm,polar_rpm,thesis_rpm,scored\n",
-    );
-    let mut md = String::from(
-        "| clip | object | view ° | GT RPM | estimate | ± | error % | status | tracks | polar | thesis | time s | flags |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    // One list of cells per clip serves both tables, so they cannot drift apart.
+    const COLUMNS: [&str; 13] = [
+        "video",
+        "object",
+        "view_angle_deg",
+        "gt_rpm",
+        "rpm",
+        "rpm_uncertainty",
+        "error_percent",
+        "status",
+        "tracks_rpm",
+        "polar_rpm",
+        "thesis_rpm",
+        "seconds",
+        "flags",
+    ];
+    let mut csv = format!("{},scored\n", COLUMNS.join(","));
+    let mut md = format!(
+        "| {} |\n|{}\n",
+        COLUMNS.join(" | "),
+        "---|".repeat(COLUMNS.len())
     );
     let opt = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_default();
     for r in rows {
-        let _ = writeln!(
-            csv,
-            "{},{},{},{},{},{},{},{},{},{:.3},{},{},{},{}",
-            r.truth.video,
-            r.truth.object,
+        let cells = [
+            r.truth.video.clone(),
+            r.truth.object.clone(),
             opt(r.truth.view_angle_deg),
-            r.truth.gt_rpm,
+            r.truth.gt_rpm.to_string(),
             opt(r.rpm),
             opt(r.uncertainty),
             opt(r.error_percent()),
-            r.status,
-            r.flags,
-            r.seconds,
+            r.status.clone(),
             opt(r.tracks_rpm),
             opt(r.polar_rpm),
             opt(r.truth.thesis_rpm),
-            r.scored()
-        );
-        let _ = writeln!(
-            md,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.2} | {} |",
-            r.truth.video,
-            r.truth.object,
-            opt(r.truth.view_angle_deg),
-            r.truth.gt_rpm,
-            opt(r.rpm),
-            opt(r.uncertainty),
-            opt(r.error_percent()),
-            r.status,
-            opt(r.tracks_rpm),
-            opt(r.polar_rpm),
-            opt(r.truth.thesis_rpm),
-            r.seconds,
-            r.flags
-        );
+            format!("{:.3}", r.seconds),
+            r.flags.clone(),
+        ];
+        let _ = writeln!(csv, "{},{}", cells.join(","), r.scored());
+        let _ = writeln!(md, "| {} |", cells.join(" | "));
     }
     md.push('\n');
     md.push_str(summary);

@@ -112,46 +112,20 @@ pub fn refine_axis(
     };
     // A wide, coarse search: under perspective and for a thick object the axis can image a
     // good fraction of the radius away from the outline's centre.
-    let step = 0.03 * ellipse.a;
-    let cells = 10;
-    let mut best_axis = (ellipse.cx, ellipse.cy);
-    let mut best = score(best_axis, COARSE);
-    for iy in -cells..=cells {
-        for ix in -cells..=cells {
-            let axis = (ellipse.cx + ix as f64 * step, ellipse.cy + iy as f64 * step);
-            let value = score(axis, COARSE);
-            if value > best {
-                best = value;
-                best_axis = axis;
-            }
-        }
-    }
-    // Then polish.
-    let mut best = score(best_axis, FINE);
-    let mut step = step / 2.0;
-    while step > 0.05 {
-        let mut improved = false;
-        for (dx, dy) in [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)] {
-            let axis = (best_axis.0 + dx, best_axis.1 + dy);
-            let value = score(axis, FINE);
-            if value > best + 1e-7 {
-                best = value;
-                best_axis = axis;
-                improved = true;
-                break;
-            }
-        }
-        if !improved {
-            step /= 2.0;
-        }
-    }
-    Some(best_axis)
+    Some(search_axis(
+        (ellipse.cx, ellipse.cy),
+        0.03 * ellipse.a,
+        10,
+        0.05,
+        |axis| score(axis, COARSE),
+        |axis| score(axis, FINE),
+    ))
 }
 
 /// The image of the rotation axis that makes frames a good part of a turn apart agree best
 /// (their difference pictures, so nothing static takes part) under the perspective map of the
-/// outline: on a grid inside the outline, then polished. Returns the outline with it. Slower than [`refine_axis`] but judged by the very thing the measurement
-/// relies on; `None` when the clip turns too little between frames.
+/// outline: on a grid inside the outline, then polished. Returns the outline (unchanged) with
+/// it. Slower than [`refine_axis`] but judged by the very thing the measurement relies on; `None` when the clip turns too little between frames.
 pub fn geometry_by_agreement(
     frames: &[Frame],
     outline: &EllipseParams,
@@ -172,20 +146,15 @@ pub fn geometry_by_agreement(
         .step_by(((frames.len() - lag) / 8).max(1))
         .take(8)
         .collect();
-    // Parameters: axis x, axis y, ln(b/a), orientation.
-    let shape = |p: &[f64; 4]| EllipseParams {
-        b: outline.a * p[2].exp().min(1.0),
-        theta: p[3],
-        ..*outline
-    };
-    let score = |p: &[f64; 4]| -> f64 {
-        let ellipse = shape(p);
-        let Some(map) = PlaneMap::from_ellipse_and_axis(&ellipse, (p[0], p[1])) else {
+    // The outline's shape stays as measured: polishing it too lets a symmetric object's
+    // look-alike rotations agree better than the true one.
+    let score = |axis: (f64, f64)| -> f64 {
+        let Some(map) = PlaneMap::from_ellipse_and_axis(outline, axis) else {
             return 0.0;
         };
         let correlator = PolarCorrelator::new(PolarGrid {
             map,
-            radius_px: map.plane_radius(&ellipse),
+            radius_px: map.plane_radius(outline),
             ring: (0.3, 0.95),
             rings: 12,
             angles: 256,
@@ -205,59 +174,61 @@ pub fn geometry_by_agreement(
         }
         total / starts.len().max(1) as f64
     };
-    let grid_step = 0.05 * outline.a;
-    let start = [
-        outline.cx,
-        outline.cy,
-        (outline.b / outline.a).ln(),
-        outline.theta,
-    ];
-    let mut point = start;
-    let mut best = score(&point);
-    for iy in -5..=5 {
-        for ix in -5..=5 {
-            let trial = [
-                outline.cx + ix as f64 * grid_step,
-                outline.cy + iy as f64 * grid_step,
-                start[2],
-                start[3],
-            ];
-            let value = score(&trial);
+    let axis = search_axis(
+        (outline.cx, outline.cy),
+        0.05 * outline.a,
+        5,
+        0.1,
+        score,
+        score,
+    );
+    Some((*outline, axis))
+}
+
+/// Grid search (`cells` each way at `grid_step`) around `centre` with `coarse`, then a
+/// halving pattern search with `fine` down to `min_step` pixels.
+fn search_axis(
+    centre: (f64, f64),
+    grid_step: f64,
+    cells: i32,
+    min_step: f64,
+    coarse: impl Fn((f64, f64)) -> f64,
+    fine: impl Fn((f64, f64)) -> f64,
+) -> (f64, f64) {
+    let mut best_axis = centre;
+    let mut best = coarse(best_axis);
+    for iy in -cells..=cells {
+        for ix in -cells..=cells {
+            let axis = (
+                centre.0 + ix as f64 * grid_step,
+                centre.1 + iy as f64 * grid_step,
+            );
+            let value = coarse(axis);
             if value > best {
                 best = value;
-                point = trial;
+                best_axis = axis;
             }
         }
     }
-    let mut steps = [grid_step / 2.0, grid_step / 2.0, 0.04, 0.05];
-    let final_steps = [0.2, 0.2, 0.004, 0.005];
-    for _ in 0..60 {
-        let mut improved = false;
-        // The outline's shape stays as measured: polishing it too lets a symmetric object's
-        // look-alike rotations agree better than the true one.
-        for axis in 0..2 {
-            for direction in [1.0, -1.0] {
-                let mut trial = point;
-                trial[axis] += direction * steps[axis];
-                let value = score(&trial);
-                if value > best + 1e-6 {
-                    best = value;
-                    point = trial;
-                    improved = true;
-                    break;
-                }
+    let mut best = fine(best_axis);
+    let mut step = grid_step / 2.0;
+    while step > min_step {
+        let improved = [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)]
+            .into_iter()
+            .map(|(dx, dy)| (best_axis.0 + dx, best_axis.1 + dy))
+            .find_map(|axis| {
+                let value = fine(axis);
+                (value > best + 1e-7).then_some((axis, value))
+            });
+        match improved {
+            Some((axis, value)) => {
+                best_axis = axis;
+                best = value;
             }
-        }
-        if !improved {
-            if steps[..2].iter().zip(&final_steps).all(|(s, f)| s <= f) {
-                break;
-            }
-            for (s, f) in steps.iter_mut().zip(&final_steps) {
-                *s = (*s * 0.5).max(*f * 0.5);
-            }
+            None => step /= 2.0,
         }
     }
-    Some((shape(&point), (point[0], point[1])))
+    best_axis
 }
 
 #[cfg(test)]
