@@ -25,8 +25,15 @@ pub struct BenchArgs {
     pub limit: Option<usize>,
 }
 
-const STAGES: [&str; 7] = [
-    "decode", "locate", "track", "fit", "rectify", "angle", "estimate",
+const STAGES: [&str; 8] = [
+    "decode",
+    "locate",
+    "track",
+    "homography",
+    "fit",
+    "rectify",
+    "angle",
+    "estimate",
 ];
 
 fn collect_clips(inputs: &[PathBuf]) -> Vec<PathBuf> {
@@ -94,7 +101,7 @@ pub fn run(args: BenchArgs) -> i32 {
     );
     print!("{:<16} {:>9}", "clip", "bare dec");
     for stage in STAGES {
-        print!(" {stage:>8}");
+        print!(" {stage:>10}");
     }
     println!(" {:>8} {:>7}", "total", "×decode");
     let (mut totals, mut bares, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
@@ -133,8 +140,8 @@ pub fn run(args: BenchArgs) -> i32 {
         print!("{name:<16} {best_bare:>9.0}");
         for stage in STAGES {
             match timings.get(stage) {
-                Some(ms) => print!(" {ms:>8.0}"),
-                None => print!(" {:>8}", "—"),
+                Some(ms) => print!(" {ms:>10.0}"),
+                None => print!(" {:>10}", "—"),
             }
         }
         println!(" {wall:>8.0} {:>7.2}", wall / best_bare);

@@ -121,6 +121,7 @@ pub struct EvalRow {
     pub flags: String,
     pub seconds: f64,
     pub tracks_rpm: Option<f64>,
+    pub homography_rpm: Option<f64>,
     pub polar_rpm: Option<f64>,
 }
 
@@ -194,6 +195,7 @@ pub fn run(args: EvalArgs) -> i32 {
                         .join(" "),
                     seconds,
                     tracks_rpm: by("tracks"),
+                    homography_rpm: by("homography"),
                     polar_rpm: by("polar"),
                     truth,
                 }
@@ -205,6 +207,7 @@ pub fn run(args: EvalArgs) -> i32 {
                 flags: String::new(),
                 seconds,
                 tracks_rpm: None,
+                homography_rpm: None,
                 polar_rpm: None,
                 truth,
             },
@@ -316,7 +319,7 @@ pub fn summarise(rows: &[EvalRow], split_rpm: f64) -> String {
 fn write_reports(dir: &Path, rows: &[EvalRow], summary: &str) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
     // One list of cells per clip serves both tables, so they cannot drift apart.
-    const COLUMNS: [&str; 13] = [
+    const COLUMNS: [&str; 14] = [
         "video",
         "object",
         "view_angle_deg",
@@ -326,6 +329,7 @@ fn write_reports(dir: &Path, rows: &[EvalRow], summary: &str) -> std::io::Result
         "error_percent",
         "status",
         "tracks_rpm",
+        "homography_rpm",
         "polar_rpm",
         "thesis_rpm",
         "seconds",
@@ -349,6 +353,7 @@ fn write_reports(dir: &Path, rows: &[EvalRow], summary: &str) -> std::io::Result
             opt(r.error_percent()),
             r.status.clone(),
             opt(r.tracks_rpm),
+            opt(r.homography_rpm),
             opt(r.polar_rpm),
             opt(r.truth.thesis_rpm),
             format!("{:.3}", r.seconds),
@@ -396,6 +401,7 @@ mod tests {
             flags: String::new(),
             seconds: 1.0,
             tracks_rpm: None,
+            homography_rpm: None,
             polar_rpm: None,
         };
         let rows = vec![

@@ -125,4 +125,21 @@ impl Frame {
     pub fn height(&self) -> usize {
         self.gray.height
     }
+
+    /// This frame minus `earlier`, plane by plane: what changed between them.
+    pub fn minus(&self, earlier: &Frame) -> Frame {
+        let subtract = |a: &Plane, b: &Plane| Plane {
+            width: a.width,
+            height: a.height,
+            data: a.data.iter().zip(&b.data).map(|(x, y)| x - y).collect(),
+        };
+        Frame {
+            t_s: 0.5 * (self.t_s + earlier.t_s),
+            gray: subtract(&self.gray, &earlier.gray),
+            chroma: [
+                subtract(&self.chroma[0], &earlier.chroma[0]),
+                subtract(&self.chroma[1], &earlier.chroma[1]),
+            ],
+        }
+    }
 }

@@ -8,6 +8,7 @@ pub mod decode;
 pub mod error;
 pub mod estimate;
 pub mod fit;
+pub mod homography;
 pub mod image;
 pub mod locate;
 pub mod onnx_flow;

@@ -15,6 +15,7 @@ use super::estimate::{
     window_rate,
 };
 use super::fit::{SelectionParams, fit_ellipse, select_reliable};
+use super::homography::plane_rotation;
 use super::image::Frame;
 use super::locate::{SweptRegion, swept_region};
 use super::polar::{
@@ -24,7 +25,7 @@ use super::rectify::{PlaneMap, Rectification};
 use super::refine::{geometry_by_agreement, refine_axis};
 use super::similarity::repeat_period_frames;
 use super::stats::median;
-use super::track::{Tracker, grid_points};
+use super::track::{Track, Tracker, grid_points};
 use super::types::{
     Candidate, CandidateOrigin, Diagnostics, EllipseParams, Flag, MeasureOptions, Measurement,
     Method, MethodEstimate, Status, TrackSummary,
@@ -76,6 +77,8 @@ struct TracksOutcome {
     common: Option<EllipseParams>,
     kept: usize,
     rate: Option<TrackRate>,
+    /// Every query point's track through the window.
+    tracks: Vec<Track>,
 }
 
 /// What the polar method found.
@@ -168,6 +171,14 @@ impl Engine {
         } else {
             None
         };
+        // The same tracks' plane motion: no ellipse or centre needed.
+        let plane = tracks.as_ref().and_then(|t| {
+            let stage = Instant::now();
+            let window_times: Vec<f64> = times[window.clone()].to_vec();
+            let plane = plane_rotation(&t.tracks, &window_times);
+            timings.insert("homography".to_string(), ms(stage));
+            plane
+        });
         control.checkpoint(0.6)?;
 
         // The object's ellipse: the trajectories' common ellipse where enough points were
@@ -182,6 +193,7 @@ impl Engine {
         // of its two frames; the window's differences are those between its frames.
         let diff_times: Vec<f64> = times.windows(2).map(|w| 0.5 * (w[0] + w[1])).collect();
         let diff_window = window.start..window.end - 1;
+        let window_diff_times = &diff_times[diff_window.clone()];
         let mut polar = None;
         let mut spectra_store = None;
         let mut object = object;
@@ -211,18 +223,24 @@ impl Engine {
                            axis: (f64, f64),
                            best: &mut Option<GeometryAttempt>,
                            polar_ms: &mut f64| {
+                let judging = Instant::now();
                 let Some(map) = PlaneMap::from_ellipse_and_axis(&outline, axis) else {
                     return;
                 };
-                // Judged on the whole clip: over the window alone, a symmetric object's
-                // look-alike speeds score too close to the true one.
-                let (correlator, spectra) = polar_spectra(map, map.plane_radius(&outline), &frames);
+                // Judged on the window's frames (the measurement uses no others) at a coarser
+                // sampling; the winner is measured finely over the whole clip afterwards.
+                let (correlator, spectra) = polar_spectra(
+                    map,
+                    map.plane_radius(&outline),
+                    &frames[window.clone()],
+                    JUDGING_DETAIL,
+                );
                 let started = Instant::now();
                 let outcome = run_polar(
                     &correlator,
                     &spectra,
-                    &diff_times,
-                    diff_window.clone(),
+                    window_diff_times,
+                    0..window_diff_times.len(),
                     options,
                 );
                 *polar_ms += ms(started);
@@ -231,15 +249,13 @@ impl Engine {
                     .and_then(|p| p.hypotheses.first())
                     .map(|h| h.score)
                     .unwrap_or(0.0);
-                tracing::debug!(?outline, ?axis, score, "geometry tried");
+                tracing::debug!(?outline, ?axis, score, ms = ms(judging), "geometry tried");
                 if best.as_ref().is_none_or(|b| score > b.score) {
                     *best = Some(GeometryAttempt {
                         outline,
                         axis,
                         map,
                         score,
-                        correlator,
-                        spectra,
                         outcome,
                     });
                 }
@@ -256,20 +272,39 @@ impl Engine {
                 Some((b.outline, rate))
             });
             if let Some((outline, rate)) = rough {
-                if let Some(axis) = refine_axis(&frames, &outline, rate) {
+                let search = Instant::now();
+                let concentric = refine_axis(&frames, &outline, rate);
+                tracing::debug!(ms = ms(search), "axis by concentricity");
+                if let Some(axis) = concentric {
                     attempt(outline, axis, &mut best, &mut polar_ms);
                 }
-                if let Some((outline, axis)) =
-                    geometry_by_agreement(&frames[window.clone()], &outline, rate)
-                {
+                let search = Instant::now();
+                let agreeing = geometry_by_agreement(&frames[window.clone()], &outline, rate);
+                tracing::debug!(ms = ms(search), "axis by agreement");
+                if let Some((outline, axis)) = agreeing {
                     attempt(outline, axis, &mut best, &mut polar_ms);
                 }
             }
             timings.insert("rectify".to_string(), ms(stage) - polar_ms);
             timings.insert("angle".to_string(), polar_ms);
             if let Some(b) = best {
-                polar = b.outcome;
-                spectra_store = Some((b.correlator, b.spectra));
+                let started = Instant::now();
+                let (correlator, spectra) = polar_spectra(
+                    b.map,
+                    b.map.plane_radius(&b.outline),
+                    &frames,
+                    MEASURING_DETAIL,
+                );
+                // The same measurement, with frame indices of the whole clip.
+                polar = b.outcome.and(run_polar(
+                    &correlator,
+                    &spectra,
+                    &diff_times,
+                    diff_window.clone(),
+                    options,
+                ));
+                timings.insert("angle".to_string(), polar_ms + ms(started));
+                spectra_store = Some((correlator, spectra));
                 object = Some(b.outline);
                 plane_map = Some(b.map);
                 rotation_axis = Some(b.axis);
@@ -287,6 +322,17 @@ impl Engine {
             note: match (&tracks, tracks_rate) {
                 (None, _) => Some("not run".into()),
                 (Some(t), None) => Some(format!("{} reliable trajectories: too few", t.kept)),
+                _ => None,
+            },
+        });
+
+        methods.push(MethodEstimate {
+            method: "homography".into(),
+            rpm: plane.as_ref().map(|p| p.rate_deg_s.abs() / 6.0),
+            rpm_uncertainty: plane.as_ref().map(|p| p.standard_error / 6.0),
+            note: match (&tracks, &plane) {
+                (None, _) => Some("not run".into()),
+                (Some(_), None) => Some("too few points followed between frames".into()),
                 _ => None,
             },
         });
@@ -584,6 +630,7 @@ impl Engine {
             common,
             kept: kept.len(),
             rate,
+            tracks,
         })
     }
 }
@@ -650,8 +697,6 @@ struct GeometryAttempt {
     axis: (f64, f64),
     map: PlaneMap,
     score: f64,
-    correlator: PolarCorrelator,
-    spectra: Vec<PolarSpectra>,
     outcome: Option<PolarOutcome>,
 }
 
@@ -697,17 +742,27 @@ fn tracks_rate_of(tracks: &Option<TracksOutcome>) -> Option<TrackRate> {
 /// Rectifies every frame through `map` into polar spectra and returns the differences of
 /// consecutive frames (see [`frame_differences`]); difference `i` stands at the midpoint of
 /// frames `i` and `i + 1`.
+/// How finely the polar method samples the object: (rings, samples per ring).
+#[derive(Clone, Copy)]
+struct PolarDetail(usize, usize);
+
+/// Enough to tell a good geometry from a poor one (a quarter of the work).
+const JUDGING_DETAIL: PolarDetail = PolarDetail(16, 256);
+/// The measurement itself.
+const MEASURING_DETAIL: PolarDetail = PolarDetail(32, 512);
+
 fn polar_spectra(
     map: PlaneMap,
     radius_px: f64,
     frames: &[Frame],
+    PolarDetail(rings, angles): PolarDetail,
 ) -> (PolarCorrelator, Vec<PolarSpectra>) {
     let correlator = PolarCorrelator::new(PolarGrid {
         map,
         radius_px,
         ring: POLAR_RING,
-        rings: 32,
-        angles: 512,
+        rings,
+        angles,
     });
     let spectra = compute_spectra(&correlator, frames);
     (correlator, frame_differences(&spectra))

@@ -4,7 +4,7 @@
 //! does not care how far a point moves between frames, only how far the whole pattern turns.
 
 use std::f64::consts::PI;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, OnceLock};
 
 use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftPlanner};
@@ -51,13 +51,53 @@ pub struct PolarSpectra {
     pub spectra: Vec<Vec<Complex32>>,
     /// Fraction of samples that fell inside the picture.
     pub coverage: f64,
+    /// Σ|spectrum|² over the luma spectra, and over every channel: the correlation's
+    /// normalisation, worked out once per frame rather than once per pair.
+    energy: [f64; 2],
+}
+
+impl PolarSpectra {
+    fn new(spectra: Vec<Vec<Complex32>>, coverage: f64) -> Self {
+        let mut energy = [0.0f64; 2];
+        for (index, spectrum) in spectra.iter().enumerate() {
+            let e: f64 = spectrum.iter().map(|c| c.norm_sqr() as f64).sum();
+            if index % 3 == 0 {
+                energy[0] += e;
+            }
+            energy[1] += e;
+        }
+        Self {
+            spectra,
+            coverage,
+            energy,
+        }
+    }
+
+    fn energy(&self, channels: Channels) -> f64 {
+        match channels {
+            Channels::Luma => self.energy[0],
+            Channels::All => self.energy[1],
+        }
+    }
 }
 
 /// Plans FFTs once for a grid size.
 pub struct PolarCorrelator {
     pub grid: PolarGrid,
+    /// Image position of every sample, ring after ring: the grid's geometry is the same for
+    /// every frame, so it is worked out once.
+    positions: Vec<(f64, f64)>,
     forward: Arc<dyn Fft<f32>>,
     inverse_upsampled: Arc<dyn Fft<f32>>,
+}
+
+/// Where one sample falls among the picture's pixels: the top-left pixel's index and the
+/// bilinear weights, shared by the three planes.
+#[derive(Clone, Copy)]
+struct Tap {
+    index: usize,
+    fx: f32,
+    fy: f32,
 }
 
 /// A peak of a circular correlation.
@@ -71,22 +111,30 @@ pub struct Peak {
 
 impl PolarCorrelator {
     pub fn new(grid: PolarGrid) -> Self {
-        let mut planner = FftPlanner::new();
+        // Plans are cached by size in one planner for the process: a geometry search makes
+        // hundreds of correlators of the same size.
+        static PLANNER: OnceLock<Mutex<FftPlanner<f32>>> = OnceLock::new();
+        let mut planner = PLANNER
+            .get_or_init(|| Mutex::new(FftPlanner::new()))
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        let directions: Vec<(f64, f64)> = (0..grid.angles)
+            .map(|j| (2.0 * PI * j as f64 / grid.angles as f64).sin_cos())
+            .collect();
+        let positions = (0..grid.rings)
+            .flat_map(|ring| {
+                let radius = ring_radius(&grid, ring);
+                directions
+                    .iter()
+                    .map(move |&(sin, cos)| grid.map.to_image(radius * cos, radius * sin))
+            })
+            .collect();
         Self {
             grid,
+            positions,
             forward: planner.plan_fft_forward(grid.angles),
             inverse_upsampled: planner.plan_fft_inverse(grid.angles * UPSAMPLE),
         }
-    }
-
-    fn ring_radius(&self, ring: usize) -> f64 {
-        let (inner, outer) = self.grid.ring;
-        let fraction = if self.grid.rings <= 1 {
-            outer
-        } else {
-            inner + (outer - inner) * ring as f64 / (self.grid.rings - 1) as f64
-        };
-        fraction * self.grid.radius_px
     }
 
     /// Samples a frame along the rings (luma and both colour channels) and transforms them.
@@ -96,46 +144,58 @@ impl PolarCorrelator {
             (&frame.chroma[0], CHROMA_WEIGHT),
             (&frame.chroma[1], CHROMA_WEIGHT),
         ];
+        let (width, height) = (frame.width(), frame.height());
         let n = self.grid.angles;
         let mut spectra = Vec::with_capacity(3 * self.grid.rings);
         let mut inside = 0usize;
-        let mut total = 0usize;
-        // Sample positions are shared by the three planes.
-        for ring in 0..self.grid.rings {
-            let radius = self.ring_radius(ring);
-            let positions: Vec<Option<(f64, f64)>> = (0..n)
-                .map(|j| {
-                    let phi = 2.0 * PI * j as f64 / n as f64;
-                    let (x, y) = self
-                        .grid
-                        .map
-                        .to_image(radius * phi.cos(), radius * phi.sin());
-                    let fits = x >= 0.0
-                        && y >= 0.0
-                        && x < (frame.width() - 1) as f64
-                        && y < (frame.height() - 1) as f64;
-                    fits.then_some((x, y))
+        let mut samples = vec![0.0f32; n];
+        for (ring, positions) in self.positions.chunks(n).enumerate() {
+            // Sample positions are shared by the three planes.
+            let taps: Vec<Option<Tap>> = positions
+                .iter()
+                .map(|&(x, y)| {
+                    let fits =
+                        x >= 0.0 && y >= 0.0 && x < (width - 1) as f64 && y < (height - 1) as f64;
+                    fits.then(|| {
+                        let (x0, y0) = (x.floor(), y.floor());
+                        Tap {
+                            index: y0 as usize * width + x0 as usize,
+                            fx: (x - x0) as f32,
+                            fy: (y - y0) as f32,
+                        }
+                    })
                 })
                 .collect();
-            inside += positions.iter().filter(|p| p.is_some()).count();
-            total += n;
+            let valid = taps.iter().filter(|t| t.is_some()).count();
+            inside += valid;
             // Outer rings carry more angular information per degree.
-            let radius_weight = (radius / self.grid.radius_px) as f32;
+            let radius_weight = (ring_radius(&self.grid, ring) / self.grid.radius_px) as f32;
             for &(plane, channel_weight) in &planes {
-                let samples: Vec<f32> = positions
-                    .iter()
-                    .map(|p| p.and_then(|(x, y)| plane.sample(x, y)).unwrap_or(f32::NAN))
-                    .collect();
-                let valid: Vec<f32> = samples.iter().copied().filter(|v| v.is_finite()).collect();
-                let mean = if valid.is_empty() {
-                    0.0
+                let data = &plane.data;
+                let (mut sum, mut sum_sq) = (0.0f64, 0.0f64);
+                for (sample, tap) in samples.iter_mut().zip(&taps) {
+                    *sample = match tap {
+                        Some(Tap { index, fx, fy }) => {
+                            let (i, fx, fy) = (*index, *fx, *fy);
+                            let top = data[i] + (data[i + 1] - data[i]) * fx;
+                            let bottom =
+                                data[i + width] + (data[i + width + 1] - data[i + width]) * fx;
+                            let value = top + (bottom - top) * fy;
+                            sum += value as f64;
+                            sum_sq += (value * value) as f64;
+                            value
+                        }
+                        None => f32::NAN,
+                    };
+                }
+                let (mean, variance) = if valid == 0 {
+                    (0.0, 0.0)
                 } else {
-                    valid.iter().sum::<f32>() / valid.len() as f32
-                };
-                let variance = if valid.is_empty() {
-                    0.0
-                } else {
-                    valid.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / valid.len() as f32
+                    let mean = sum / valid as f64;
+                    (
+                        mean as f32,
+                        (sum_sq / valid as f64 - mean * mean).max(0.0) as f32,
+                    )
                 };
                 let scale = channel_weight * radius_weight / (variance + NOISE_VARIANCE).sqrt();
                 let mut buffer: Vec<Complex32> = samples
@@ -149,10 +209,7 @@ impl PolarCorrelator {
                 spectra.push(buffer);
             }
         }
-        PolarSpectra {
-            spectra,
-            coverage: inside as f64 / total.max(1) as f64,
-        }
+        PolarSpectra::new(spectra, inside as f64 / self.positions.len().max(1) as f64)
     }
 
     /// Circular cross-correlation of two frames over rotation, upsampled; index `m` of the
@@ -170,17 +227,15 @@ impl PolarCorrelator {
     ) -> Vec<f64> {
         let n = self.grid.angles;
         let mut cross = vec![Complex32::new(0.0, 0.0); n];
-        let (mut energy_a, mut energy_b) = (0.0f64, 0.0f64);
         for (index, (sa, sb)) in a.spectra.iter().zip(&b.spectra).enumerate() {
             if channels == Channels::Luma && index % 3 != 0 {
                 continue;
             }
-            for k in 0..n {
-                cross[k] += sa[k].conj() * sb[k];
-                energy_a += sa[k].norm_sqr() as f64;
-                energy_b += sb[k].norm_sqr() as f64;
+            for ((c, x), y) in cross.iter_mut().zip(sa).zip(sb) {
+                *c += x.conj() * y;
             }
         }
+        let (energy_a, energy_b) = (a.energy(channels), b.energy(channels));
         // Zero-pad the spectrum (keeping negative frequencies at the end) to upsample.
         let long = n * UPSAMPLE;
         let mut padded = vec![Complex32::new(0.0, 0.0); long];
@@ -201,6 +256,17 @@ impl PolarCorrelator {
     }
 }
 
+/// Radius of ring `ring` in plane pixels: the rings are spaced evenly across `grid.ring`.
+fn ring_radius(grid: &PolarGrid, ring: usize) -> f64 {
+    let (inner, outer) = grid.ring;
+    let fraction = if grid.rings <= 1 {
+        outer
+    } else {
+        inner + (outer - inner) * ring as f64 / (grid.rings - 1) as f64
+    };
+    fraction * grid.radius_px
+}
+
 /// Differences of consecutive frames' spectra (`out[i]` = frame i+1 − frame i).
 ///
 /// Whatever does not turn with the object — background seen around or through it, a hand,
@@ -211,14 +277,16 @@ impl PolarCorrelator {
 pub fn frame_differences(spectra: &[PolarSpectra]) -> Vec<PolarSpectra> {
     spectra
         .windows(2)
-        .map(|pair| PolarSpectra {
-            spectra: pair[1]
-                .spectra
-                .iter()
-                .zip(&pair[0].spectra)
-                .map(|(later, earlier)| later.iter().zip(earlier).map(|(l, e)| l - e).collect())
-                .collect(),
-            coverage: pair[0].coverage.min(pair[1].coverage),
+        .map(|pair| {
+            PolarSpectra::new(
+                pair[1]
+                    .spectra
+                    .iter()
+                    .zip(&pair[0].spectra)
+                    .map(|(later, earlier)| later.iter().zip(earlier).map(|(l, e)| l - e).collect())
+                    .collect(),
+                pair[0].coverage.min(pair[1].coverage),
+            )
         })
         .collect()
 }

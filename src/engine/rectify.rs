@@ -55,7 +55,12 @@ impl Rectification {
 
     /// Object-plane point (relative to the centre) → image point.
     pub fn to_image(&self, u: f64, v: f64) -> (f64, f64) {
-        let (s, c) = self.theta.sin_cos();
+        self.image_of_turned(self.theta.sin_cos(), u, v)
+    }
+
+    /// [`Self::to_image`] with `theta`'s sin and cos given (callers that map many points
+    /// work them out once).
+    fn image_of_turned(&self, (s, c): (f64, f64), u: f64, v: f64) -> (f64, f64) {
         let along = c * u + s * v;
         let across = (-s * u + c * v) * self.ratio;
         (
@@ -154,6 +159,8 @@ pub struct PlaneMap {
     vanishing: (f64, f64),
     /// The affine rectification after the projective step (in local, projected coordinates).
     affine: Rectification,
+    /// sin and cos of the affine step's axis angle: the map runs for every polar sample.
+    axis_sin_cos: (f64, f64),
 }
 
 impl PlaneMap {
@@ -167,6 +174,7 @@ impl PlaneMap {
                 cy: 0.0,
                 ..rect
             },
+            axis_sin_cos: rect.theta.sin_cos(),
         }
     }
 
@@ -206,6 +214,7 @@ impl PlaneMap {
             origin,
             vanishing: (l1, l2),
             affine: Rectification::from_ellipse(&params),
+            axis_sin_cos: params.theta.sin_cos(),
         })
     }
 
@@ -234,7 +243,7 @@ impl PlaneMap {
 
     /// Object-plane point relative to the axis → image point.
     pub fn to_image(&self, u: f64, v: f64) -> (f64, f64) {
-        let (px, py) = self.affine.to_image(u, v);
+        let (px, py) = self.affine.image_of_turned(self.axis_sin_cos, u, v);
         // Invert p' = p / (l·p + 1): p = p' / (1 − l·p').
         let w = 1.0 - (self.vanishing.0 * px + self.vanishing.1 * py);
         (self.origin.0 + px / w, self.origin.1 + py / w)

@@ -15,6 +15,20 @@ use super::locate::temporal_spread;
 use super::rectify::PlaneMap;
 use super::types::EllipseParams;
 
+/// Difference-picture pairs that judge a geometry in [`geometry_by_agreement`].
+const AGREEMENT_PAIRS: usize = 8;
+/// Grid points [`geometry_by_agreement`] climbs from.
+const AGREEMENT_SEEDS: usize = 2;
+/// Sampling of the agreement grid, and of the climb.
+const AGREEMENT_GRID: Resolution = Resolution {
+    rings: 8,
+    angles: 128,
+};
+const AGREEMENT_FINE: Resolution = Resolution {
+    rings: 12,
+    angles: 256,
+};
+
 /// The temporal spread of the frames covering a whole number of turns (all frames once
 /// there are enough turns that the remainder does not matter). `None` below one turn.
 fn spread_over_turns(frames: &[Frame], rate_deg_s: f64) -> Option<Plane> {
@@ -30,12 +44,9 @@ fn spread_over_turns(frames: &[Frame], rate_deg_s: f64) -> Option<Plane> {
     } else {
         first + turns.floor() * turn_s
     };
-    let used: Vec<Frame> = frames
-        .iter()
-        .filter(|f| f.t_s <= end_time + 1e-9)
-        .cloned()
-        .collect();
-    Some(temporal_spread(&used, used.len()))
+    // Frames are in time order: the whole turns are a prefix.
+    let used = frames.partition_point(|f| f.t_s <= end_time + 1e-9);
+    Some(temporal_spread(&frames[..used], used))
 }
 
 /// How finely concentricity is judged.
@@ -62,12 +73,14 @@ fn concentricity(spread: &Plane, map: &PlaneMap, radius_px: f64, resolution: Res
         let plane = spread;
         let mut ring_stats = Vec::with_capacity(resolution.rings);
         let (mut sum, mut count) = (0.0f64, 0.0f64);
+        let directions: Vec<(f64, f64)> = (0..resolution.angles)
+            .map(|j| (std::f64::consts::TAU * j as f64 / resolution.angles as f64).sin_cos())
+            .collect();
         for ring in 0..resolution.rings {
             let radius = radius_px * (0.08 + 0.87 * (ring as f64 + 0.5) / resolution.rings as f64);
             let mut values = Vec::with_capacity(resolution.angles);
-            for j in 0..resolution.angles {
-                let phi = std::f64::consts::TAU * j as f64 / resolution.angles as f64;
-                let (x, y) = map.to_image(radius * phi.cos(), radius * phi.sin());
+            for &(sin, cos) in &directions {
+                let (x, y) = map.to_image(radius * cos, radius * sin);
                 if let Some(v) = plane.sample(x, y) {
                     values.push(v as f64);
                 }
@@ -117,6 +130,7 @@ pub fn refine_axis(
         0.03 * ellipse.a,
         10,
         0.05,
+        1,
         |axis| score(axis, COARSE),
         |axis| score(axis, FINE),
     ))
@@ -131,7 +145,7 @@ pub fn geometry_by_agreement(
     outline: &EllipseParams,
     rate_deg_s: f64,
 ) -> Option<(EllipseParams, (f64, f64))> {
-    use super::polar::{PolarCorrelator, PolarGrid, frame_differences, peaks};
+    use super::polar::{PolarCorrelator, PolarGrid, peaks};
     if frames.len() < 8 {
         return None;
     }
@@ -142,13 +156,21 @@ pub fn geometry_by_agreement(
     }
     // Pairs about a third of a turn apart (at least a frame, at most half the frames).
     let lag = ((120.0 / step).round() as usize).clamp(1, frames.len() / 2);
-    let starts: Vec<usize> = (0..frames.len() - lag - 1)
-        .step_by(((frames.len() - lag) / 8).max(1))
-        .take(8)
+    // Each pair is two difference pictures (a frame minus the one before), made once: they
+    // are the same whatever the geometry tried.
+    let pairs: Vec<(Frame, Frame)> = (0..frames.len() - lag - 1)
+        .step_by(((frames.len() - lag) / AGREEMENT_PAIRS).max(1))
+        .take(AGREEMENT_PAIRS)
+        .map(|s| {
+            (
+                frames[s + 1].minus(&frames[s]),
+                frames[s + lag + 1].minus(&frames[s + lag]),
+            )
+        })
         .collect();
     // The outline's shape stays as measured: polishing it too lets a symmetric object's
     // look-alike rotations agree better than the true one.
-    let score = |axis: (f64, f64)| -> f64 {
+    let score = |axis: (f64, f64), detail: Resolution, pairs: &[(Frame, Frame)]| -> f64 {
         let Some(map) = PlaneMap::from_ellipse_and_axis(outline, axis) else {
             return 0.0;
         };
@@ -156,79 +178,88 @@ pub fn geometry_by_agreement(
             map,
             radius_px: map.plane_radius(outline),
             ring: (0.3, 0.95),
-            rings: 12,
-            angles: 256,
+            rings: detail.rings,
+            angles: detail.angles,
         });
-        let mut total = 0.0;
-        for &s in &starts {
-            let spectra: Vec<_> = [s, s + 1, s + lag, s + lag + 1]
-                .iter()
-                .map(|&i| correlator.spectra(&frames[i]))
-                .collect();
-            let differences = frame_differences(&spectra);
-            let correlation = correlator.correlate(&differences[0], &differences[2]);
-            total += peaks(&correlation, 1, 1.0)
-                .first()
-                .map(|p| p.score)
-                .unwrap_or(0.0);
-        }
-        total / starts.len().max(1) as f64
+        let total: f64 = pairs
+            .iter()
+            .map(|(earlier, later)| {
+                let correlation =
+                    correlator.correlate(&correlator.spectra(earlier), &correlator.spectra(later));
+                peaks(&correlation, 1, 1.0)
+                    .first()
+                    .map(|p| p.score)
+                    .unwrap_or(0.0)
+            })
+            .sum();
+        total / pairs.len().max(1) as f64
     };
+    // The grid is judged on half the pairs at a coarser sampling (enough to find the hills),
+    // the best few are climbed with everything.
+    let grid_pairs: Vec<(Frame, Frame)> = pairs.iter().step_by(2).cloned().collect();
     let axis = search_axis(
         (outline.cx, outline.cy),
         0.05 * outline.a,
         5,
-        0.1,
-        score,
-        score,
+        0.3,
+        AGREEMENT_SEEDS,
+        |axis| score(axis, AGREEMENT_GRID, &grid_pairs),
+        |axis| score(axis, AGREEMENT_FINE, &pairs),
     );
     Some((*outline, axis))
 }
 
 /// Grid search (`cells` each way at `grid_step`) around `centre` with `coarse`, then a
-/// halving pattern search with `fine` down to `min_step` pixels.
+/// halving pattern search with `fine` down to `min_step` pixels from each of the `seeds` best
+/// grid points; the best climb wins.
 fn search_axis(
     centre: (f64, f64),
     grid_step: f64,
     cells: i32,
     min_step: f64,
+    seeds: usize,
     coarse: impl Fn((f64, f64)) -> f64,
     fine: impl Fn((f64, f64)) -> f64,
 ) -> (f64, f64) {
-    let mut best_axis = centre;
-    let mut best = coarse(best_axis);
+    let mut grid: Vec<((f64, f64), f64)> = Vec::new();
     for iy in -cells..=cells {
         for ix in -cells..=cells {
             let axis = (
                 centre.0 + ix as f64 * grid_step,
                 centre.1 + iy as f64 * grid_step,
             );
-            let value = coarse(axis);
-            if value > best {
-                best = value;
-                best_axis = axis;
-            }
+            grid.push((axis, coarse(axis)));
         }
     }
-    let mut best = fine(best_axis);
-    let mut step = grid_step / 2.0;
-    while step > min_step {
-        let improved = [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)]
-            .into_iter()
-            .map(|(dx, dy)| (best_axis.0 + dx, best_axis.1 + dy))
-            .find_map(|axis| {
-                let value = fine(axis);
-                (value > best + 1e-7).then_some((axis, value))
-            });
-        match improved {
-            Some((axis, value)) => {
-                best_axis = axis;
-                best = value;
+    grid.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let climb = |start: (f64, f64)| {
+        let mut best_axis = start;
+        let mut best = fine(best_axis);
+        let mut step = grid_step / 2.0;
+        while step > min_step {
+            let improved = [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)]
+                .into_iter()
+                .map(|(dx, dy)| (best_axis.0 + dx, best_axis.1 + dy))
+                .find_map(|axis| {
+                    let value = fine(axis);
+                    (value > best + 1e-7).then_some((axis, value))
+                });
+            match improved {
+                Some((axis, value)) => {
+                    best_axis = axis;
+                    best = value;
+                }
+                None => step /= 2.0,
             }
-            None => step /= 2.0,
         }
-    }
-    best_axis
+        (best_axis, best)
+    };
+    grid.iter()
+        .take(seeds.max(1))
+        .map(|&(axis, _)| climb(axis))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(axis, _)| axis)
+        .unwrap_or(centre)
 }
 
 #[cfg(test)]

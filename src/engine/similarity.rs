@@ -8,8 +8,11 @@ use super::stats::parabolic_peak_offset;
 /// Mean absolute difference between frames `lag` apart, inside `region`, averaged over the clip.
 fn dissimilarity(frames: &[Frame], pixels: &[usize], lag: usize) -> f64 {
     let pairs = frames.len() - lag;
-    let mut total = 0.0f64;
-    for s in 0..pairs {
+    // An even subsample of the pairs measures the mean as well and keeps the whole curve
+    // linear in the clip's length.
+    let stride = pairs.div_ceil(MAX_PAIRS_PER_LAG);
+    let (mut total, mut used) = (0.0f64, 0usize);
+    for s in (0..pairs).step_by(stride) {
         let (a, b) = (&frames[s], &frames[s + lag]);
         let mut sum = 0.0f32;
         for &i in pixels {
@@ -18,9 +21,13 @@ fn dissimilarity(frames: &[Frame], pixels: &[usize], lag: usize) -> f64 {
                 + (a.chroma[1].data[i] - b.chroma[1].data[i]).abs();
         }
         total += (sum / pixels.len() as f32) as f64;
+        used += 1;
     }
-    total / pairs as f64
+    total / used as f64
 }
+
+/// Frame pairs compared per lag at most.
+const MAX_PAIRS_PER_LAG: usize = 24;
 
 /// The repeat period in frames (sub-frame), if the picture clearly repeats within the clip.
 ///
@@ -31,10 +38,10 @@ pub fn repeat_period_frames(frames: &[Frame], region: impl Fn(f64, f64) -> bool)
         return None;
     }
     let (w, h) = (frames[0].width(), frames[0].height());
-    // Every second pixel in each direction is plenty for a mean difference.
+    // Every third pixel in each direction is plenty for a mean difference.
     let pixels: Vec<usize> = (0..h)
-        .step_by(2)
-        .flat_map(|y| (0..w).step_by(2).map(move |x| (x, y)))
+        .step_by(3)
+        .flat_map(|y| (0..w).step_by(3).map(move |x| (x, y)))
         .filter(|&(x, y)| region(x as f64, y as f64))
         .map(|(x, y)| y * w + x)
         .collect();
