@@ -68,6 +68,42 @@ impl Plane {
         self.sample(x, y).unwrap_or(0.0)
     }
 
+    /// Bilinear samples at `(x + dx, y + dy)` for `dy`, `dx` in `−half..=half`, row by row,
+    /// into `out` (cleared first), the same values [`Self::sample_clamped`] gives. Every
+    /// sample shares one fractional offset, so inside the picture the weights are worked out
+    /// once (a tracker's inner loop).
+    pub fn sample_window(&self, x: f64, y: f64, half: usize, out: &mut Vec<f32>) {
+        out.clear();
+        let h = half as f64;
+        let inside = x - h >= 0.0
+            && y - h >= 0.0
+            && x + h < (self.width - 2) as f64
+            && y + h < (self.height - 2) as f64;
+        if !inside {
+            let half = half as isize;
+            for dy in -half..=half {
+                for dx in -half..=half {
+                    out.push(self.sample_clamped(x + dx as f64, y + dy as f64));
+                }
+            }
+            return;
+        }
+        let (x0, y0) = ((x - h).floor(), (y - h).floor());
+        let (fx, fy) = ((x - h - x0) as f32, (y - h - y0) as f32);
+        let (x0, y0) = (x0 as usize, y0 as usize);
+        let side = 2 * half + 1;
+        for row in 0..side {
+            let top = (y0 + row) * self.width + x0;
+            let bottom = top + self.width;
+            for col in 0..side {
+                let (i, j) = (top + col, bottom + col);
+                let upper = self.data[i] + (self.data[i + 1] - self.data[i]) * fx;
+                let lower = self.data[j] + (self.data[j + 1] - self.data[j]) * fx;
+                out.push(upper + (lower - upper) * fy);
+            }
+        }
+    }
+
     /// Halves each side after a 5-tap binomial blur (one Gaussian pyramid level), so detail
     /// finer than the new sampling does not alias into false motion.
     pub fn half(&self) -> Plane {

@@ -19,7 +19,7 @@ use super::homography::plane_rotation;
 use super::image::Frame;
 use super::locate::{SweptRegion, swept_region};
 use super::polar::{
-    Channels, PolarCorrelator, PolarGrid, PolarSpectra, frame_differences, symmetry_score,
+    Channels, PolarCorrelator, PolarGrid, PolarSpectra, difference_spectra, symmetry_score,
 };
 use super::rectify::{PlaneMap, Rectification};
 use super::refine::{geometry_by_agreement, refine_axis};
@@ -51,7 +51,7 @@ impl JobControl<'_> {
 
 /// Longer side of the working picture, pixels. Rotation is measured from angles, so a few
 /// hundred pixels across the object keep sub-0.1° precision while the maths stays fast.
-pub const WORKING_SIDE: usize = 384;
+pub const WORKING_SIDE: usize = 320;
 /// The polar ring, as fractions of the object's radius. The innermost part is left out: a
 /// hub or bearing cap there often does not turn with the object.
 const POLAR_RING: (f64, f64) = (0.5, 0.95);
@@ -739,9 +739,6 @@ fn tracks_rate_of(tracks: &Option<TracksOutcome>) -> Option<TrackRate> {
     tracks.as_ref().and_then(|t| t.rate)
 }
 
-/// Rectifies every frame through `map` into polar spectra and returns the differences of
-/// consecutive frames (see [`frame_differences`]); difference `i` stands at the midpoint of
-/// frames `i` and `i + 1`.
 /// How finely the polar method samples the object: (rings, samples per ring).
 #[derive(Clone, Copy)]
 struct PolarDetail(usize, usize);
@@ -751,6 +748,9 @@ const JUDGING_DETAIL: PolarDetail = PolarDetail(16, 256);
 /// The measurement itself.
 const MEASURING_DETAIL: PolarDetail = PolarDetail(32, 512);
 
+/// Rectifies every frame through `map` into polar spectra and returns the differences of
+/// consecutive frames (see [`difference_spectra`]); difference `i` stands at the midpoint of
+/// frames `i` and `i + 1`.
 fn polar_spectra(
     map: PlaneMap,
     radius_px: f64,
@@ -764,32 +764,8 @@ fn polar_spectra(
         rings,
         angles,
     });
-    let spectra = compute_spectra(&correlator, frames);
-    (correlator, frame_differences(&spectra))
-}
-
-fn compute_spectra(correlator: &PolarCorrelator, frames: &[Frame]) -> Vec<PolarSpectra> {
-    let threads = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
-        .clamp(1, 8);
-    let chunk = frames.len().div_ceil(threads).max(1);
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = frames
-            .chunks(chunk)
-            .map(|part| {
-                scope.spawn(move || {
-                    part.iter()
-                        .map(|f| correlator.spectra(f))
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("spectra threads do not panic"))
-            .collect()
-    })
+    let spectra = difference_spectra(&correlator, frames);
+    (correlator, spectra)
 }
 
 /// The largest k (2..=8) whose k-fold symmetry score passes, else 1.

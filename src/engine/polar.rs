@@ -46,8 +46,9 @@ pub enum Channels {
 
 /// One frame's rings as spectra, weighted and ready to correlate.
 pub struct PolarSpectra {
-    /// Spectrum of length `angles` (zero mean) for each ring and channel, at index
-    /// `3·ring + channel` (channel 0 = luma, 1 and 2 = colour).
+    /// Spectrum (zero mean) for each ring and channel, at index `3·ring + channel`
+    /// (channel 0 = luma, 1 and 2 = colour). The rings are real, so their spectra are
+    /// Hermitian: only frequencies 0..=angles/2 are kept.
     pub spectra: Vec<Vec<Complex32>>,
     /// Fraction of samples that fell inside the picture.
     pub coverage: f64,
@@ -60,7 +61,17 @@ impl PolarSpectra {
     fn new(spectra: Vec<Vec<Complex32>>, coverage: f64) -> Self {
         let mut energy = [0.0f64; 2];
         for (index, spectrum) in spectra.iter().enumerate() {
-            let e: f64 = spectrum.iter().map(|c| c.norm_sqr() as f64).sum();
+            // Parseval over the whole spectrum: every frequency but 0 and Nyquist stands for
+            // itself and its mirror.
+            let last = spectrum.len().saturating_sub(1);
+            let e: f64 = spectrum
+                .iter()
+                .enumerate()
+                .map(|(k, c)| {
+                    let mirrored = if k == 0 || k == last { 1.0 } else { 2.0 };
+                    mirrored * c.norm_sqr() as f64
+                })
+                .sum();
             if index % 3 == 0 {
                 energy[0] += e;
             }
@@ -71,6 +82,18 @@ impl PolarSpectra {
             coverage,
             energy,
         }
+    }
+
+    /// This frame's spectra minus `earlier`'s: the spectra of the difference picture.
+    fn minus(&self, earlier: &PolarSpectra) -> PolarSpectra {
+        PolarSpectra::new(
+            self.spectra
+                .iter()
+                .zip(&earlier.spectra)
+                .map(|(later, earlier)| later.iter().zip(earlier).map(|(l, e)| l - e).collect())
+                .collect(),
+            self.coverage.min(earlier.coverage),
+        )
     }
 
     fn energy(&self, channels: Channels) -> f64 {
@@ -149,6 +172,7 @@ impl PolarCorrelator {
         let mut spectra = Vec::with_capacity(3 * self.grid.rings);
         let mut inside = 0usize;
         let mut samples = vec![0.0f32; n];
+        let mut buffer = vec![Complex32::new(0.0, 0.0); n];
         for (ring, positions) in self.positions.chunks(n).enumerate() {
             // Sample positions are shared by the three planes.
             let taps: Vec<Option<Tap>> = positions
@@ -198,15 +222,12 @@ impl PolarCorrelator {
                     )
                 };
                 let scale = channel_weight * radius_weight / (variance + NOISE_VARIANCE).sqrt();
-                let mut buffer: Vec<Complex32> = samples
-                    .iter()
-                    .map(|v| {
-                        let centred = if v.is_finite() { v - mean } else { 0.0 };
-                        Complex32::new(centred * scale, 0.0)
-                    })
-                    .collect();
+                for (slot, v) in buffer.iter_mut().zip(&samples) {
+                    let centred = if v.is_finite() { v - mean } else { 0.0 };
+                    *slot = Complex32::new(centred * scale, 0.0);
+                }
                 self.forward.process(&mut buffer);
-                spectra.push(buffer);
+                spectra.push(buffer[..=n / 2].to_vec());
             }
         }
         PolarSpectra::new(spectra, inside as f64 / self.positions.len().max(1) as f64)
@@ -226,7 +247,8 @@ impl PolarCorrelator {
         channels: Channels,
     ) -> Vec<f64> {
         let n = self.grid.angles;
-        let mut cross = vec![Complex32::new(0.0, 0.0); n];
+        let half = n / 2;
+        let mut cross = vec![Complex32::new(0.0, 0.0); half + 1];
         for (index, (sa, sb)) in a.spectra.iter().zip(&b.spectra).enumerate() {
             if channels == Channels::Luma && index % 3 != 0 {
                 continue;
@@ -236,12 +258,15 @@ impl PolarCorrelator {
             }
         }
         let (energy_a, energy_b) = (a.energy(channels), b.energy(channels));
-        // Zero-pad the spectrum (keeping negative frequencies at the end) to upsample.
+        // Zero-pad the spectrum to upsample: positive frequencies first, their mirrors (the
+        // negative ones) at the end, Nyquist with them.
         let long = n * UPSAMPLE;
         let mut padded = vec![Complex32::new(0.0, 0.0); long];
-        let half = n / 2;
         padded[..half].copy_from_slice(&cross[..half]);
-        padded[long - (n - half)..].copy_from_slice(&cross[half..]);
+        padded[long - half] = cross[half];
+        for k in 1..half {
+            padded[long - k] = cross[k].conj();
+        }
         self.inverse_upsampled.process(&mut padded);
         // By Parseval, Σ|A|²/n is the signal's energy, and the inverse transform of the
         // cross spectrum is n × the circular correlation: this makes a perfect match 1.
@@ -267,28 +292,47 @@ fn ring_radius(grid: &PolarGrid, ring: usize) -> f64 {
     fraction * grid.radius_px
 }
 
-/// Differences of consecutive frames' spectra (`out[i]` = frame i+1 − frame i).
+/// Spectra of the differences of consecutive frames (`out[i]` = frame i+1 − frame i).
 ///
 /// Whatever does not turn with the object — background seen around or through it, a hand,
 /// the mount, a fixed reflection, slow changes of light — cancels in a difference, while the
 /// object's change from one frame to the next turns with the object. Correlating differences
 /// therefore measures the object's rotation with no pull towards zero, at any speed (a mean
 /// background model cannot do this when the object hides changing parts of the background).
-pub fn frame_differences(spectra: &[PolarSpectra]) -> Vec<PolarSpectra> {
-    spectra
-        .windows(2)
-        .map(|pair| {
-            PolarSpectra::new(
-                pair[1]
-                    .spectra
-                    .iter()
-                    .zip(&pair[0].spectra)
-                    .map(|(later, earlier)| later.iter().zip(earlier).map(|(l, e)| l - e).collect())
-                    .collect(),
-                pair[0].coverage.min(pair[1].coverage),
-            )
-        })
-        .collect()
+pub fn difference_spectra(correlator: &PolarCorrelator, frames: &[Frame]) -> Vec<PolarSpectra> {
+    if frames.len() < 2 {
+        return Vec::new();
+    }
+    // Split over the cores; each part holds one frame's spectra besides its output.
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+        .clamp(1, 8);
+    let differences = frames.len() - 1;
+    let chunk = differences.div_ceil(threads).max(1);
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..differences)
+            .step_by(chunk)
+            .map(|start| {
+                let end = (start + chunk).min(differences);
+                scope.spawn(move || {
+                    let mut earlier = correlator.spectra(&frames[start]);
+                    (start..end)
+                        .map(|i| {
+                            let later = correlator.spectra(&frames[i + 1]);
+                            let difference = later.minus(&earlier);
+                            earlier = later;
+                            difference
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("spectra threads do not panic"))
+            .collect()
+    })
 }
 
 /// Degrees per index of an upsampled correlation.

@@ -121,8 +121,14 @@ impl LucasKanade {
         guess: (f64, f64),
     ) -> Option<(f64, f64)> {
         let levels = from.len().min(to.len());
-        let hw = self.half_window as isize;
-        let area = ((2 * hw + 1) * (2 * hw + 1)) as f64;
+        let side = 2 * self.half_window + 1;
+        let area = (side * side) as f64;
+        let (mut values, mut grads_x, mut grads_y, mut moved) = (
+            Vec::with_capacity(side * side),
+            Vec::with_capacity(side * side),
+            Vec::with_capacity(side * side),
+            Vec::with_capacity(side * side),
+        );
         let top_scale = (1usize << (levels - 1)) as f64;
         let mut flow = (
             (guess.0 - point.0) / top_scale,
@@ -134,21 +140,23 @@ impl LucasKanade {
             let source = &from[level];
             let target = &to[level];
             // Structure tensor and template of the window around the point in `from`.
-            let mut template = Vec::with_capacity(area as usize);
+            // Windows may hang over the border at coarse levels: samples are clamped, and the
+            // final position check decides whether the point is still in the picture.
+            source
+                .image
+                .sample_window(px, py, self.half_window, &mut values);
+            source
+                .grad_x
+                .sample_window(px, py, self.half_window, &mut grads_x);
+            source
+                .grad_y
+                .sample_window(px, py, self.half_window, &mut grads_y);
             let (mut gxx, mut gxy, mut gyy) = (0.0f64, 0.0f64, 0.0f64);
-            for dy in -hw..=hw {
-                for dx in -hw..=hw {
-                    let (sx, sy) = (px + dx as f64, py + dy as f64);
-                    // Windows may hang over the border at coarse levels: clamp, and let the
-                    // final position check decide whether the point is still in the picture.
-                    let value = source.image.sample_clamped(sx, sy);
-                    let ix = source.grad_x.sample_clamped(sx, sy) as f64;
-                    let iy = source.grad_y.sample_clamped(sx, sy) as f64;
-                    gxx += ix * ix;
-                    gxy += ix * iy;
-                    gyy += iy * iy;
-                    template.push((value, ix, iy));
-                }
+            for (&ix, &iy) in grads_x.iter().zip(&grads_y) {
+                let (ix, iy) = (ix as f64, iy as f64);
+                gxx += ix * ix;
+                gxy += ix * iy;
+                gyy += iy * iy;
             }
             let determinant = gxx * gyy - gxy * gxy;
             let trace = gxx + gyy;
@@ -163,19 +171,16 @@ impl LucasKanade {
                 continue;
             }
             for _ in 0..self.max_iterations {
+                target
+                    .image
+                    .sample_window(px + flow.0, py + flow.1, self.half_window, &mut moved);
                 let (mut bx, mut by) = (0.0f64, 0.0f64);
-                let mut index = 0;
-                for dy in -hw..=hw {
-                    for dx in -hw..=hw {
-                        let (value, ix, iy) = template[index];
-                        index += 1;
-                        let moved = target
-                            .image
-                            .sample_clamped(px + flow.0 + dx as f64, py + flow.1 + dy as f64);
-                        let difference = (value - moved) as f64;
-                        bx += difference * ix;
-                        by += difference * iy;
-                    }
+                for (((&value, &moved), &ix), &iy) in
+                    values.iter().zip(&moved).zip(&grads_x).zip(&grads_y)
+                {
+                    let difference = (value - moved) as f64;
+                    bx += difference * ix as f64;
+                    by += difference * iy as f64;
                 }
                 let step_x = (gyy * bx - gxy * by) / determinant;
                 let step_y = (gxx * by - gxy * bx) / determinant;
