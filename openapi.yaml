@@ -856,7 +856,7 @@ components:
       properties:
         rpm: {type: number}
         score: {type: number, minimum: 0, maximum: 1}
-        origin: {type: string, enum: [measured, symmetry, alias]}
+        origin: {type: string, enum: [measured, symmetry, alias, repeat]}
 
     MethodEstimate:
       type: object

@@ -123,6 +123,7 @@ pub struct EvalRow {
     pub tracks_rpm: Option<f64>,
     pub homography_rpm: Option<f64>,
     pub polar_rpm: Option<f64>,
+    pub similarity_rpm: Option<f64>,
 }
 
 impl EvalRow {
@@ -197,6 +198,7 @@ pub fn run(args: EvalArgs) -> i32 {
                     tracks_rpm: by("tracks"),
                     homography_rpm: by("homography"),
                     polar_rpm: by("polar"),
+                    similarity_rpm: by("self_similarity"),
                     truth,
                 }
             }
@@ -209,6 +211,7 @@ pub fn run(args: EvalArgs) -> i32 {
                 tracks_rpm: None,
                 homography_rpm: None,
                 polar_rpm: None,
+                similarity_rpm: None,
                 truth,
             },
         };
@@ -319,7 +322,7 @@ pub fn summarise(rows: &[EvalRow], split_rpm: f64) -> String {
 fn write_reports(dir: &Path, rows: &[EvalRow], summary: &str) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
     // One list of cells per clip serves both tables, so they cannot drift apart.
-    const COLUMNS: [&str; 14] = [
+    const COLUMNS: [&str; 15] = [
         "video",
         "object",
         "view_angle_deg",
@@ -331,6 +334,7 @@ fn write_reports(dir: &Path, rows: &[EvalRow], summary: &str) -> std::io::Result
         "tracks_rpm",
         "homography_rpm",
         "polar_rpm",
+        "similarity_rpm",
         "thesis_rpm",
         "seconds",
         "flags",
@@ -355,6 +359,7 @@ fn write_reports(dir: &Path, rows: &[EvalRow], summary: &str) -> std::io::Result
             opt(r.tracks_rpm),
             opt(r.homography_rpm),
             opt(r.polar_rpm),
+            opt(r.similarity_rpm),
             opt(r.truth.thesis_rpm),
             format!("{:.3}", r.seconds),
             r.flags.clone(),
@@ -403,6 +408,7 @@ mod tests {
             tracks_rpm: None,
             homography_rpm: None,
             polar_rpm: None,
+            similarity_rpm: None,
         };
         let rows = vec![
             row(100.0, 100.5, "ok"),

@@ -23,7 +23,7 @@ use super::polar::{
 };
 use super::rectify::{PlaneMap, Rectification};
 use super::refine::{geometry_by_agreement, refine_axis};
-use super::similarity::repeat_period_frames;
+use super::similarity::repeat_period;
 use super::stats::median;
 use super::track::{Track, Tracker, grid_points};
 use super::types::{
@@ -63,6 +63,8 @@ const MAX_TRACK_POINTS: usize = 400;
 const PSI: f64 = 0.925;
 /// Symmetry scores above this mean the object looks the same after 1/k turn.
 const SYMMETRY_THRESHOLD: f64 = 0.75;
+/// Relative slack when the repeat period is checked against the polar angles.
+const REPEAT_TOLERANCE: f64 = 0.025;
 /// Two hypotheses closer than this in mean correlation cannot be told apart.
 const AMBIGUITY_MARGIN: f64 = 0.04;
 
@@ -357,22 +359,24 @@ impl Engine {
             },
         });
 
-        // Whole-clip self-similarity: how soon the picture repeats.
-        let period_frames = object.and_then(|e| {
+        // Self-similarity: how soon the picture of the window's frames repeats (their
+        // partners may lie past the window), with no geometry at all.
+        let period = object.and_then(|e| {
             let rect = Rectification::from_ellipse(&e);
-            repeat_period_frames(&frames, |x, y| {
+            repeat_period(&frames, window.clone(), |x, y| {
                 let (u, v) = rect.to_plane(x, y);
                 u.hypot(v) <= e.a * 0.95
             })
         });
-        let period_s = period_frames.map(|p| p * frame_interval);
+        let period_s = period.map(|p| p.seconds);
         let fold_deg = polar.as_ref().map(|p| p.fold_deg).unwrap_or(360.0);
         let similarity_rpm = period_s.map(|p| (fold_deg / 360.0) * 60.0 / p);
         methods.push(MethodEstimate {
             method: "self_similarity".into(),
             rpm: similarity_rpm,
-            rpm_uncertainty: period_s
-                .map(|p| (fold_deg / 360.0) * 60.0 / p * 0.1 / p.max(1e-9) * frame_interval),
+            // A tenth of a frame in where the repeat is found.
+            rpm_uncertainty: period
+                .map(|p| (fold_deg / 360.0) * 60.0 / p.seconds * 0.1 / p.frames.max(1e-9)),
             note: period_s
                 .is_none()
                 .then(|| "the picture does not repeat within the clip".into()),
@@ -457,6 +461,48 @@ impl Engine {
             let span = times[window.end - 1] - times[window.start];
             if (change * span).abs() > 0.02 * value {
                 flags.push(Flag::SpeedChanging);
+            }
+        }
+
+        // Cross-check with the picture's repeat period, which needs no geometry: the polar
+        // answer must explain it as some whole number of symmetric copies over whole turns.
+        if let (Some(value), Some(repeat), Status::Ok) = (rpm, period, status) {
+            // The repeat spans may reach past the window, where the object has slowed: the
+            // polar angle series says how far it turned over the same span.
+            let span = (
+                repeat.centre_s - 0.5 * repeat.seconds,
+                repeat.centre_s + 0.5 * repeat.seconds,
+            );
+            let turned = match (
+                interpolate(&angle_series, span.0),
+                interpolate(&angle_series, span.1),
+            ) {
+                (Some(a), Some(b)) => (b - a).abs(),
+                _ => value * 6.0 * repeat.seconds,
+            };
+            let ratio = 360.0 / turned.max(1e-9);
+            // A repeat a few frames long is located to a fraction of a frame only.
+            let tolerance = REPEAT_TOLERANCE + 0.2 / repeat.frames;
+            let symmetry = polar.as_ref().map(|p| p.symmetry_gray).unwrap_or(1);
+            let explained = explains_repeat(ratio, symmetry, tolerance);
+            tracing::debug!(ratio, explained, tolerance, "repeat cross-check");
+            if !explained {
+                // The polar angles are in doubt here, so no slow-down taken from them: the
+                // mean speed over the repeat's span.
+                let whole_turn = 60.0 / repeat.seconds;
+                flags.push(Flag::MethodsDisagree);
+                notes.push(format!(
+                    "the picture repeats every {:.3} s, which {value:.1} RPM does not explain \
+                     by any symmetry; if that repeat is one whole turn the speed was \
+                     {whole_turn:.1} RPM over {:.2}–{:.2} s",
+                    repeat.seconds, span.0, span.1
+                ));
+                status = Status::Ambiguous;
+                candidates.push(Candidate {
+                    rpm: whole_turn,
+                    score: repeat.depth,
+                    origin: CandidateOrigin::Repeat,
+                });
             }
         }
 
@@ -870,6 +916,34 @@ struct Decision {
 
 /// Picks the speed: hints first (expected range), then agreement with the tracks where they
 /// are reliable, then the best correlation; says `ambiguous` when the evidence cannot choose.
+/// Whether a repeat `ratio` (repeat rate over rotation rate) is, within the relative
+/// `tolerance`, some n/m turns of an object that looks the same after 1/m turn: m up to 4
+/// (or the measured symmetry), n up to 8 (the first clear repeat of a fast clip can be
+/// several turns on, where a whole frame happens to land near it).
+/// Linear interpolation in a time series; `None` outside it.
+fn interpolate(series: &[(f64, f64)], t: f64) -> Option<f64> {
+    let after = series.partition_point(|(ts, _)| *ts < t);
+    if after == 0 || after >= series.len() {
+        return series
+            .iter()
+            .find(|(ts, _)| (ts - t).abs() < 1e-9)
+            .map(|(_, v)| *v);
+    }
+    let (t0, v0) = series[after - 1];
+    let (t1, v1) = series[after];
+    Some(v0 + (v1 - v0) * (t - t0) / (t1 - t0).max(1e-12))
+}
+
+fn explains_repeat(ratio: f64, symmetry: u32, tolerance: f64) -> bool {
+    let folds = symmetry.max(4);
+    (1..=folds).any(|m| {
+        (1..=8).any(|n| {
+            let expected = m as f64 / n as f64;
+            (ratio - expected).abs() <= tolerance * expected
+        })
+    })
+}
+
 fn decide(
     polar: &PolarOutcome,
     tracks: Option<TrackRate>,
@@ -985,5 +1059,36 @@ fn decide(
         candidates,
         flags,
         notes,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn interpolates_inside_a_series_only() {
+        let series = [(0.0, 0.0), (0.5, 90.0), (1.0, 150.0)];
+        assert_eq!(interpolate(&series, 0.25), Some(45.0));
+        assert_eq!(interpolate(&series, 0.75), Some(120.0));
+        assert_eq!(interpolate(&series, 0.0), Some(0.0));
+        assert_eq!(interpolate(&series, 1.0), Some(150.0));
+        assert_eq!(interpolate(&series, 1.2), None);
+        assert_eq!(interpolate(&series, -0.1), None);
+    }
+
+    #[test]
+    fn repeats_that_symmetry_and_whole_turns_explain() {
+        // One turn; a third of a turn of a 3-arm spinner; two turns (a fast clip whose
+        // first clear repeat comes after two); two thirds of a turn.
+        for ratio in [1.0, 3.0, 0.5, 1.5, 0.75] {
+            assert!(explains_repeat(ratio * 1.01, 1, 0.025), "{ratio}");
+        }
+        // A picture that repeats 20 % sooner than the measured speed allows.
+        assert!(!explains_repeat(1.2, 1, 0.025));
+        assert!(!explains_repeat(1.09, 1, 0.025));
+        // Five-fold symmetry only counts when it was measured.
+        assert!(!explains_repeat(5.0, 1, 0.025));
+        assert!(explains_repeat(5.0, 5, 0.025));
     }
 }

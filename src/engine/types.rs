@@ -256,6 +256,8 @@ pub enum CandidateOrigin {
     Measured,
     Symmetry,
     Alias,
+    /// The picture's repeat period taken as one whole turn (no geometry involved).
+    Repeat,
 }
 
 /// One method's own figure, so a user (and the evaluation) can see what each part contributes.
