@@ -856,12 +856,19 @@ components:
       properties:
         rpm: {type: number}
         score: {type: number, minimum: 0, maximum: 1}
-        origin: {type: string, enum: [measured, symmetry, alias, repeat]}
+        origin:
+          type: string
+          enum: [measured, symmetry, alias, repeat]
+          description: >-
+            measured — a polar hypothesis; symmetry — a symmetric copy of it; alias — a speed
+            giving the same frames; repeat — the picture's repeat period taken as one whole turn.
 
     MethodEstimate:
       type: object
       properties:
-        method: {type: string}
+        method:
+          type: string
+          description: tracks (the thesis's pipeline), homography, polar, self_similarity.
         rpm: {type: [number, 'null']}
         rpm_uncertainty: {type: [number, 'null']}
         note: {type: [string, 'null']}

@@ -536,6 +536,14 @@ impl Engine {
                 flags.push(Flag::MethodsDisagree);
             }
         }
+        // The tracked points' plane motion needs no geometry: where it was measured, a polar
+        // answer far from it has probably misjudged the centre.
+        if let (Some(h), Some((p, _))) = (&plane, polar_window_rate) {
+            let (h, p) = (h.rate_deg_s.abs(), p.abs());
+            if (h - p).abs() > 0.03 * p {
+                flags.push(Flag::MethodsDisagree);
+            }
+        }
         if let (Some(value), Some(error)) = (rpm, rpm_uncertainty)
             && value < 3.0 * error.max(0.05)
         {
