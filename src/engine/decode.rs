@@ -908,6 +908,11 @@ fn decode_pass(
             display_size(source.coded_size.0, source.coded_size.1, source.rotation);
         roi_rect(&roi, width, height)?;
     }
+    // The analysis works on pictures a third of the coded size or less, where deblocking makes
+    // no measurable difference: skipping it saves a good part of the decoding work.
+    source
+        .decoder
+        .skip_loop_filter(ffmpeg::codec::discard::Discard::All);
     let mut collector = Collector {
         request,
         limits,

@@ -18,29 +18,46 @@ pub fn temporal_spread(frames: &[Frame], max_samples: usize) -> Plane {
     let step = (frames.len() / max_samples.max(1)).max(1);
     let sampled: Vec<&Frame> = frames.iter().step_by(step).collect();
     let n = sampled.len() as f32;
-    let mut sums = [
-        vec![0.0f32; w * h],
-        vec![0.0f32; w * h],
-        vec![0.0f32; w * h],
-    ];
-    let mut sum_sq = vec![0.0f32; w * h];
-    for frame in &sampled {
-        for (channel, plane) in [&frame.gray, &frame.chroma[0], &frame.chroma[1]]
-            .into_iter()
-            .enumerate()
-        {
-            for (i, v) in plane.data.iter().enumerate() {
-                sums[channel][i] += v;
-                sum_sq[i] += v * v;
-            }
+    // Pixels are independent: bands of the picture go to the available cores.
+    let threads = std::thread::available_parallelism()
+        .map(|t| t.get())
+        .unwrap_or(1)
+        .clamp(1, 8);
+    let band = (w * h).div_ceil(threads).max(1);
+    let mut data = vec![0.0f32; w * h];
+    std::thread::scope(|scope| {
+        for (index, out) in data.chunks_mut(band).enumerate() {
+            let sampled = &sampled;
+            scope.spawn(move || {
+                let range = index * band..index * band + out.len();
+                let mut sums = [
+                    vec![0.0f32; out.len()],
+                    vec![0.0f32; out.len()],
+                    vec![0.0f32; out.len()],
+                ];
+                let mut sum_sq = vec![0.0f32; out.len()];
+                for frame in sampled {
+                    for (channel, plane) in [&frame.gray, &frame.chroma[0], &frame.chroma[1]]
+                        .into_iter()
+                        .enumerate()
+                    {
+                        for ((s, q), v) in sums[channel]
+                            .iter_mut()
+                            .zip(sum_sq.iter_mut())
+                            .zip(&plane.data[range.clone()])
+                        {
+                            *s += v;
+                            *q += v * v;
+                        }
+                    }
+                }
+                for (i, value) in out.iter_mut().enumerate() {
+                    let mean_sq: f32 = sums.iter().map(|s| (s[i] / n).powi(2)).sum();
+                    *value = (sum_sq[i] / n - mean_sq).max(0.0).sqrt();
+                }
+            });
         }
-    }
-    let data = (0..w * h)
-        .map(|i| {
-            let mean_sq: f32 = sums.iter().map(|s| (s[i] / n).powi(2)).sum();
-            (sum_sq[i] / n - mean_sq).max(0.0).sqrt()
-        })
-        .collect();
+    });
     Plane {
         width: w,
         height: h,
