@@ -288,6 +288,34 @@ fn the_tracks_method_alone_reproduces_the_thesis_pipeline() {
 }
 
 #[test]
+fn the_homography_method_reads_a_slow_turn_with_no_geometry() {
+    // 25 RPM seen at 50°: under half a turn in the clip, where the polar method depends on
+    // the centre it is given and the tracked points' homography does not.
+    let spec = SynthSpec {
+        frames: 31,
+        view_tilt_deg: 50.0,
+        ..base(25.0)
+    };
+    let truth = true_rpm(&spec, None);
+    let m = measure(&spec, &MeasureOptions::default());
+    let homography = m
+        .methods
+        .iter()
+        .find(|e| e.method == "homography")
+        .and_then(|e| e.rpm)
+        .unwrap_or_else(|| panic!("no homography figure: {:?}", m.methods));
+    assert!(
+        (homography - truth).abs() < 0.005 * truth,
+        "{homography} vs {truth}"
+    );
+    assert!(
+        !m.flags.contains(&spinrate::engine::Flag::MethodsDisagree),
+        "{:?}",
+        m.flags
+    );
+}
+
+#[test]
 fn a_still_object_is_not_given_a_speed() {
     let spec = base(0.0);
     let m = measure(&spec, &MeasureOptions::default());

@@ -30,6 +30,7 @@ const ORIGIN_TEXT = {
   measured: "measured",
   symmetry: "same picture after a symmetric turn",
   alias: "alias of the frame rate",
+  repeat: "one whole turn per repeat of the picture",
 };
 
 // Server error fields → the form control to mark.
