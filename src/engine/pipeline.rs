@@ -922,12 +922,6 @@ struct Decision {
     notes: Vec<String>,
 }
 
-/// Picks the speed: hints first (expected range), then agreement with the tracks where they
-/// are reliable, then the best correlation; says `ambiguous` when the evidence cannot choose.
-/// Whether a repeat `ratio` (repeat rate over rotation rate) is, within the relative
-/// `tolerance`, some n/m turns of an object that looks the same after 1/m turn: m up to 4
-/// (or the measured symmetry), n up to 8 (the first clear repeat of a fast clip can be
-/// several turns on, where a whole frame happens to land near it).
 /// Linear interpolation in a time series; `None` outside it.
 fn interpolate(series: &[(f64, f64)], t: f64) -> Option<f64> {
     let after = series.partition_point(|(ts, _)| *ts < t);
@@ -942,6 +936,10 @@ fn interpolate(series: &[(f64, f64)], t: f64) -> Option<f64> {
     Some(v0 + (v1 - v0) * (t - t0) / (t1 - t0).max(1e-12))
 }
 
+/// Whether a repeat `ratio` (repeat rate over rotation rate) is, within the relative
+/// `tolerance`, some n/m turns of an object that looks the same after 1/m turn: m up to 4
+/// (or the measured symmetry), n up to 8 (the first clear repeat of a fast clip can be
+/// several turns on, where a whole frame happens to land near it).
 fn explains_repeat(ratio: f64, symmetry: u32, tolerance: f64) -> bool {
     let folds = symmetry.max(4);
     (1..=folds).any(|m| {
@@ -952,6 +950,8 @@ fn explains_repeat(ratio: f64, symmetry: u32, tolerance: f64) -> bool {
     })
 }
 
+/// Picks the speed: hints first (expected range), then agreement with the tracks where they
+/// are reliable, then the best correlation; says `ambiguous` when the evidence cannot choose.
 fn decide(
     polar: &PolarOutcome,
     tracks: Option<TrackRate>,
