@@ -256,7 +256,7 @@ pub fn summarise(rows: &[EvalRow], split_rpm: f64) -> String {
     let mut out = String::new();
     let scored: Vec<&EvalRow> = rows.iter().filter(|r| r.scored()).collect();
     let unscored: Vec<&EvalRow> = rows.iter().filter(|r| !r.scored()).collect();
-    let groups: [(String, Vec<&EvalRow>); 3] = [
+    let mut groups: Vec<(String, Vec<&EvalRow>)> = vec![
         ("all scored".to_string(), scored.clone()),
         (
             format!("GT < {split_rpm} RPM"),
@@ -275,6 +275,10 @@ pub fn summarise(rows: &[EvalRow], split_rpm: f64) -> String {
                 .collect(),
         ),
     ];
+    if !unscored.is_empty() {
+        // Reported apart: their labels are known to be unreliable.
+        groups.push(("not scored (noted in the GT)".to_string(), unscored.clone()));
+    }
     let _ = writeln!(
         out,
         "| group | clips | median err % | p90 err % | ≤1 % | ≤2 % | ≤5 % | >5 % unflagged | ambiguous | failed | mean time s |"
