@@ -19,11 +19,7 @@ pub fn temporal_spread(frames: &[Frame], max_samples: usize) -> Plane {
     let sampled: Vec<&Frame> = frames.iter().step_by(step).collect();
     let n = sampled.len() as f32;
     // Pixels are independent: bands of the picture go to the available cores.
-    let threads = std::thread::available_parallelism()
-        .map(|t| t.get())
-        .unwrap_or(1)
-        .clamp(1, 8);
-    let band = (w * h).div_ceil(threads).max(1);
+    let band = (w * h).div_ceil(super::parallel::threads()).max(1);
     let mut data = vec![0.0f32; w * h];
     std::thread::scope(|scope| {
         for (index, out) in data.chunks_mut(band).enumerate() {

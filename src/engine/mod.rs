@@ -12,6 +12,7 @@ pub mod homography;
 pub mod image;
 pub mod locate;
 pub mod onnx_flow;
+pub mod parallel;
 pub mod pipeline;
 pub mod polar;
 pub mod rectify;

@@ -303,36 +303,26 @@ pub fn difference_spectra(correlator: &PolarCorrelator, frames: &[Frame]) -> Vec
     if frames.len() < 2 {
         return Vec::new();
     }
-    // Split over the cores; each part holds one frame's spectra besides its output.
-    let threads = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
-        .clamp(1, 8);
+    // Split over the cores in runs of consecutive differences; each run holds one frame's
+    // spectra besides its output.
     let differences = frames.len() - 1;
-    let chunk = differences.div_ceil(threads).max(1);
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..differences)
-            .step_by(chunk)
-            .map(|start| {
-                let end = (start + chunk).min(differences);
-                scope.spawn(move || {
-                    let mut earlier = correlator.spectra(&frames[start]);
-                    (start..end)
-                        .map(|i| {
-                            let later = correlator.spectra(&frames[i + 1]);
-                            let difference = later.minus(&earlier);
-                            earlier = later;
-                            difference
-                        })
-                        .collect::<Vec<_>>()
-                })
+    let chunk = differences.div_ceil(super::parallel::threads()).max(1);
+    let runs: Vec<usize> = (0..differences).step_by(chunk).collect();
+    super::parallel::map(&runs, |&start| {
+        let end = (start + chunk).min(differences);
+        let mut earlier = correlator.spectra(&frames[start]);
+        (start..end)
+            .map(|i| {
+                let later = correlator.spectra(&frames[i + 1]);
+                let difference = later.minus(&earlier);
+                earlier = later;
+                difference
             })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("spectra threads do not panic"))
-            .collect()
+            .collect::<Vec<_>>()
     })
+    .into_iter()
+    .flatten()
+    .collect()
 }
 
 /// Degrees per index of an upsampled correlation.

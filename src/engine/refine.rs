@@ -232,7 +232,7 @@ fn search_axis(
         })
         .collect();
     // Grid points and climbs are independent: spread them over the cores.
-    let mut grid = in_parallel(&points, |&axis| (axis, coarse(axis)));
+    let mut grid = super::parallel::map(&points, |&axis| (axis, coarse(axis)));
     grid.sort_by(|a, b| b.1.total_cmp(&a.1));
     let climb = |start: (f64, f64)| {
         let mut best_axis = start;
@@ -257,31 +257,11 @@ fn search_axis(
         (best_axis, best)
     };
     let starts: Vec<(f64, f64)> = grid.iter().take(seeds.max(1)).map(|g| g.0).collect();
-    in_parallel(&starts, |&start| climb(start))
+    super::parallel::map(&starts, |&start| climb(start))
         .into_iter()
         .max_by(|a, b| a.1.total_cmp(&b.1))
         .map(|(axis, _)| axis)
         .unwrap_or(centre)
-}
-
-/// `f` of every item, in order, the items split over the available cores.
-fn in_parallel<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    let threads = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
-        .clamp(1, 8);
-    let chunk = items.len().div_ceil(threads).max(1);
-    std::thread::scope(|scope| {
-        let f = &f;
-        let handles: Vec<_> = items
-            .chunks(chunk)
-            .map(|part| scope.spawn(move || part.iter().map(f).collect::<Vec<R>>()))
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("search threads do not panic"))
-            .collect()
-    })
 }
 
 #[cfg(test)]

@@ -203,25 +203,22 @@ impl LucasKanade {
         inside.then_some(result)
     }
 
-    fn track_chunk(&self, pyramids: &[Vec<Level>], queries: &[(f64, f64)]) -> Vec<Track> {
-        queries
-            .iter()
-            .map(|&start| {
-                let mut positions = Vec::with_capacity(pyramids.len());
-                positions.push(Some(start));
-                let mut current = Some(start);
-                for pair in pyramids.windows(2) {
-                    current = current.and_then(|p| {
-                        let forward = self.track_point(&pair[0], &pair[1], p, p)?;
-                        let back = self.track_point(&pair[1], &pair[0], forward, p)?;
-                        let miss = (back.0 - p.0).hypot(back.1 - p.1);
-                        (miss <= self.forward_backward_px).then_some(forward)
-                    });
-                    positions.push(current);
-                }
-                Track { positions }
-            })
-            .collect()
+    /// One query point followed through every frame, lost for good at the first failed
+    /// forward–backward check.
+    fn track_query(&self, pyramids: &[Vec<Level>], start: (f64, f64)) -> Track {
+        let mut positions = Vec::with_capacity(pyramids.len());
+        positions.push(Some(start));
+        let mut current = Some(start);
+        for pair in pyramids.windows(2) {
+            current = current.and_then(|p| {
+                let forward = self.track_point(&pair[0], &pair[1], p, p)?;
+                let back = self.track_point(&pair[1], &pair[0], forward, p)?;
+                let miss = (back.0 - p.0).hypot(back.1 - p.1);
+                (miss <= self.forward_backward_px).then_some(forward)
+            });
+            positions.push(current);
+        }
+        Track { positions }
     }
 }
 
@@ -236,21 +233,7 @@ impl Tracker for LucasKanade {
             .map(|f| build_pyramid(&f.gray, self.levels))
             .collect();
         // Points are independent: split them over the available cores.
-        let threads = std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-            .clamp(1, 8);
-        let chunk = queries.len().div_ceil(threads).max(1);
-        let tracks = std::thread::scope(|scope| {
-            let handles: Vec<_> = queries
-                .chunks(chunk)
-                .map(|part| scope.spawn(|| self.track_chunk(&pyramids, part)))
-                .collect();
-            handles
-                .into_iter()
-                .flat_map(|h| h.join().expect("tracking threads do not panic"))
-                .collect()
-        });
+        let tracks = super::parallel::map(queries, |&start| self.track_query(&pyramids, start));
         Ok(tracks)
     }
 }
