@@ -748,10 +748,6 @@ impl Renderer {
         })
     }
 
-    pub fn spec(&self) -> &SynthSpec {
-        &self.spec
-    }
-
     /// Renders frame `index`: its time and packed RGB24 rows.
     pub fn frame(&self, index: usize) -> (f64, Vec<u8>) {
         let spec = &self.spec;

@@ -114,12 +114,13 @@ pub fn run(args: BenchArgs) -> i32 {
         let mut best_bare = f64::INFINITY;
         let mut best: Option<(f64, std::collections::BTreeMap<String, f64>)> = None;
         for _ in 0..args.repeat.max(1) {
-            let started = Instant::now();
-            if let Err(e) = decode::bare_decode(clip) {
-                eprintln!("{name}: bare decode failed: {}: {e}", e.code());
-                break;
+            match decode::bare_decode(clip) {
+                Ok(stats) => best_bare = best_bare.min(stats.seconds * 1e3),
+                Err(e) => {
+                    eprintln!("{name}: bare decode failed: {}: {e}", e.code());
+                    break;
+                }
             }
-            best_bare = best_bare.min(started.elapsed().as_secs_f64() * 1e3);
             let started = Instant::now();
             match super::estimate::measure_offline(&engine, clip, &options) {
                 Ok(m) => {

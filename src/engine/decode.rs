@@ -143,7 +143,6 @@ pub struct BareDecodeStats {
     pub seconds: f64,
     pub width: u32,
     pub height: u32,
-    pub codec: String,
 }
 
 /// Reads the clip's facts without decoding it: opens it, checks the limits, demuxes the packets
@@ -213,7 +212,6 @@ pub fn bare_decode(path: &Path) -> Result<BareDecodeStats, EngineError> {
         seconds: started.elapsed().as_secs_f64(),
         width: source.decoder.width(),
         height: source.decoder.height(),
-        codec: source.codec.clone(),
     })
 }
 
@@ -843,7 +841,7 @@ fn analyse_timeline(times: &[f64]) -> TimelineStats {
             same_time_frames += 1;
         }
     }
-    let median_interval = median(&intervals);
+    let median_interval = super::stats::median(&intervals);
     let dropped_frames = median_interval.map_or(0, |median| {
         intervals
             .iter()
@@ -858,8 +856,7 @@ fn analyse_timeline(times: &[f64]) -> TimelineStats {
             .filter(|&dt| dt <= DROPPED_FRAME_INTERVAL_RATIO * median)
             .collect()
     });
-    let mean_regular_interval =
-        (!regular.is_empty()).then(|| regular.iter().sum::<f64>() / regular.len() as f64);
+    let mean_regular_interval = super::stats::mean(&regular);
     let span_s = match (times.first(), times.last()) {
         (Some(first), Some(last)) => last - first,
         _ => 0.0,
@@ -871,20 +868,6 @@ fn analyse_timeline(times: &[f64]) -> TimelineStats {
         same_time_frames,
         span_s,
     }
-}
-
-fn median(values: &[f64]) -> Option<f64> {
-    if values.is_empty() {
-        return None;
-    }
-    let mut sorted = values.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    let mid = sorted.len() / 2;
-    Some(if sorted.len() % 2 == 1 {
-        sorted[mid]
-    } else {
-        0.5 * (sorted[mid - 1] + sorted[mid])
-    })
 }
 
 enum Pass {
@@ -1156,29 +1139,11 @@ fn display_to_coded(rect: Rect, rotation: u32, coded_w: u32, coded_h: u32) -> Re
     }
 }
 
+/// The coded rectangle `rect` as it shows on the display: the inverse of
+/// [`display_to_coded`], which is the same map for the opposite turn of the displayed picture.
 fn coded_to_display(rect: Rect, rotation: u32, coded_w: u32, coded_h: u32) -> Rect {
-    let Rect { x0, y0, x1, y1 } = rect;
-    match rotation {
-        90 => Rect {
-            x0: coded_h - y1,
-            x1: coded_h - y0,
-            y0: x0,
-            y1: x1,
-        },
-        180 => Rect {
-            x0: coded_w - x1,
-            x1: coded_w - x0,
-            y0: coded_h - y1,
-            y1: coded_h - y0,
-        },
-        270 => Rect {
-            x0: y0,
-            x1: y1,
-            y0: coded_w - x1,
-            y1: coded_w - x0,
-        },
-        _ => rect,
-    }
+    let (width, height) = display_size(coded_w, coded_h, rotation);
+    display_to_coded(rect, (360 - rotation) % 360, width, height)
 }
 
 /// How decoded pictures become working frames: crop (in coded pixels), scale to RGB24 with
