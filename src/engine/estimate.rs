@@ -7,7 +7,7 @@ use std::ops::Range;
 
 use nalgebra::{DMatrix, DVector};
 
-use super::polar::{Peak, PolarCorrelator, PolarSpectra, peak_near, peaks};
+use super::polar::{Channels, Peak, PolarCorrelator, PolarSpectra, peak_near, peaks};
 use super::stats::{median, poly_fit, wrap_period};
 use super::types::ProfilePoint;
 
@@ -44,12 +44,11 @@ impl<'a> CorrelationCache<'a> {
             .or_insert_with(|| correlator.correlate(&spectra[from], &spectra[to]))
     }
 
-    pub fn len(&self) -> usize {
-        self.spectra.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.spectra.is_empty()
+    /// One frame's correlation with itself over `channels` (not kept: symmetry asks once).
+    pub fn self_correlation(&self, frame: usize, channels: Channels) -> Vec<f64> {
+        let spectra = &self.spectra[frame];
+        self.correlator
+            .correlate_channels(spectra, spectra, channels)
     }
 }
 

@@ -262,16 +262,16 @@ pub fn plane_rotation(tracks: &[Track], times: &[f64]) -> Option<PlaneRotation> 
         pair_rotation(&a, &b)
     };
     // A first rate from consecutive frames, then ever longer lags unwrapped against it.
-    let steps: Vec<(f64, f64)> = (0..frames - 1)
-        .filter_map(|i| {
-            let (angle, _) = measure(i, i + 1)?;
-            Some((angle, times[i + 1] - times[i]))
-        })
+    let consecutive: Vec<Option<(f64, usize)>> =
+        (0..frames - 1).map(|i| measure(i, i + 1)).collect();
+    let step_rates: Vec<f64> = consecutive
+        .iter()
+        .enumerate()
+        .filter_map(|(i, step)| step.map(|(angle, _)| angle / (times[i + 1] - times[i])))
         .collect();
-    if steps.len() * 2 < frames - 1 {
+    if step_rates.len() * 2 < frames - 1 {
         return None;
     }
-    let step_rates: Vec<f64> = steps.iter().map(|(a, dt)| a / dt).collect();
     let mut rate = super::stats::median(&step_rates)?;
     let mut pairs = Vec::new();
     for lag in LAGS.iter().copied().filter(|&lag| lag < frames) {
@@ -279,7 +279,12 @@ pub fn plane_rotation(tracks: &[Track], times: &[f64]) -> Option<PlaneRotation> 
         let stride = (frames - lag).div_ceil(PAIRS_PER_LAG);
         for from in (0..frames - lag).step_by(stride) {
             let to = from + lag;
-            let Some((angle, inliers)) = measure(from, to) else {
+            let measured = if lag == 1 {
+                consecutive[from]
+            } else {
+                measure(from, to)
+            };
+            let Some((angle, inliers)) = measured else {
                 continue;
             };
             let predicted = rate * (times[to] - times[from]);

@@ -133,13 +133,6 @@ impl Plane {
                 .sum()
         })
     }
-
-    pub fn mean(&self) -> f32 {
-        if self.data.is_empty() {
-            return 0.0;
-        }
-        self.data.iter().sum::<f32>() / self.data.len() as f32
-    }
 }
 
 /// One decoded frame at the working resolution.

@@ -141,8 +141,6 @@ fn largest_component(mask: &[bool], width: usize, height: usize) -> Vec<usize> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SweptRegion {
     pub ellipse: EllipseParams,
-    /// Fraction of the picture the region covers.
-    pub area_fraction: f64,
     /// Mean temporal spread inside the region over the mean outside (texture/motion contrast).
     pub contrast: f64,
 }
@@ -199,7 +197,6 @@ pub fn swept_region(frames: &[Frame]) -> Option<SweptRegion> {
         / outside_count as f64;
     Some(SweptRegion {
         ellipse,
-        area_fraction: region.len() as f64 / (w * h) as f64,
         contrast: inside / outside.max(1e-6),
     })
 }

@@ -131,15 +131,15 @@ impl Engine {
     /// Measures frames that are already decoded (the stages after `decode`).
     pub fn measure_decoded(
         &self,
-        clip: DecodedClip,
+        mut clip: DecodedClip,
         options: &MeasureOptions,
         control: &JobControl<'_>,
     ) -> Result<Measurement, EngineError> {
         let mut timings = BTreeMap::new();
         let mut notes = Vec::new();
         let mut flags = Vec::new();
-        let frames = drop_repeated_frames(clip.frames);
-        if frames.len() < clip.info.frame_count.min(frames.len() + 1) {
+        let frames = drop_repeated_frames(std::mem::take(&mut clip.frames));
+        if frames.len() < clip.info.frame_count {
             flags.push(Flag::DuplicatedFrames);
         }
         let times: Vec<f64> = frames.iter().map(|f| f.t_s).collect();
@@ -153,7 +153,7 @@ impl Engine {
         if clip.info.dropped_frames > 0 {
             flags.push(Flag::DroppedFrames);
         }
-        if clip.info.duplicated_frames > 0 && !flags.contains(&Flag::DuplicatedFrames) {
+        if clip.info.duplicated_frames > 0 {
             flags.push(Flag::DuplicatedFrames);
         }
         control.checkpoint(0.3)?;
@@ -176,8 +176,7 @@ impl Engine {
         // The same tracks' plane motion: no ellipse or centre needed.
         let plane = tracks.as_ref().and_then(|t| {
             let stage = Instant::now();
-            let window_times: Vec<f64> = times[window.clone()].to_vec();
-            let plane = plane_rotation(&t.tracks, &window_times);
+            let plane = plane_rotation(&t.tracks, &times[window.clone()]);
             timings.insert("homography".to_string(), ms(stage));
             plane
         });
@@ -218,6 +217,8 @@ impl Engine {
                     candidates.push((s.ellipse, (t.cx, t.cy)));
                 }
             }
+            // With many agreeing tracks the object's ellipse is the tracks' own: judge it once.
+            candidates.dedup();
             let mut best: Option<GeometryAttempt> = None;
             let stage = Instant::now();
             let mut polar_ms = 0.0;
@@ -239,18 +240,13 @@ impl Engine {
                 );
                 let started = Instant::now();
                 let outcome = run_polar(
-                    &correlator,
-                    &spectra,
+                    &mut CorrelationCache::new(&correlator, &spectra),
                     window_diff_times,
                     0..window_diff_times.len(),
                     options,
                 );
                 *polar_ms += ms(started);
-                let score = outcome
-                    .as_ref()
-                    .and_then(|p| p.hypotheses.first())
-                    .map(|h| h.score)
-                    .unwrap_or(0.0);
+                let score = outcome.hypotheses.first().map(|h| h.score).unwrap_or(0.0);
                 tracing::debug!(?outline, ?axis, score, ms = ms(judging), "geometry tried");
                 if best.as_ref().is_none_or(|b| score > b.score) {
                     *best = Some(GeometryAttempt {
@@ -270,7 +266,7 @@ impl Engine {
             // (and polish the outline) by how well frames agree, starting from the best
             // candidate and its speed (a rough one will do to choose frame pairs).
             let rough = best.as_ref().and_then(|b| {
-                let rate = b.outcome.as_ref()?.hypotheses.first()?.model.omega;
+                let rate = b.outcome.hypotheses.first()?.model.omega;
                 Some((b.outline, rate))
             });
             if let Some((outline, rate)) = rough {
@@ -291,26 +287,27 @@ impl Engine {
             timings.insert("angle".to_string(), polar_ms);
             if let Some(b) = best {
                 let started = Instant::now();
-                let (correlator, spectra) = polar_spectra(
+                spectra_store = Some(polar_spectra(
                     b.map,
                     b.map.plane_radius(&b.outline),
                     &frames,
                     MEASURING_DETAIL,
-                );
-                // The same measurement, with frame indices of the whole clip.
-                polar = b.outcome.and(run_polar(
-                    &correlator,
-                    &spectra,
-                    &diff_times,
-                    diff_window.clone(),
-                    options,
                 ));
                 timings.insert("angle".to_string(), polar_ms + ms(started));
-                spectra_store = Some((correlator, spectra));
                 object = Some(b.outline);
                 plane_map = Some(b.map);
                 rotation_axis = Some(b.axis);
             }
+        }
+        // The measurement itself, on the winner's whole-clip spectra. Its correlations are
+        // kept for the angle series below, which asks for many of the same pairs.
+        let mut cache = spectra_store
+            .as_ref()
+            .map(|(correlator, spectra)| CorrelationCache::new(correlator, spectra));
+        if let Some(cache) = cache.as_mut() {
+            let started = Instant::now();
+            polar = Some(run_polar(cache, &diff_times, diff_window.clone(), options));
+            *timings.entry("angle".to_string()).or_default() += ms(started);
         }
         control.checkpoint(0.9)?;
 
@@ -430,13 +427,11 @@ impl Engine {
         let mut angle_fit = None;
         let mut profile = Vec::new();
         let mut rpm_change_per_s = None;
-        if let (Some(rate), Some((correlator, spectra))) =
-            (chosen_rate_deg_s, spectra_store.as_ref())
+        if let (Some(rate), Some(cache)) = (chosen_rate_deg_s, cache.as_mut())
             && options.method != Method::Tracks
         {
-            let mut cache = CorrelationCache::new(correlator, spectra);
             let all = 0..diff_times.len();
-            if let Some(whole) = follow(&mut cache, &diff_times, all.clone(), rate, fold_deg) {
+            if let Some(whole) = follow(cache, &diff_times, all.clone(), rate, fold_deg) {
                 let angles = solve_angles(&whole.pairs, &diff_times, all.clone(), &whole.model);
                 angle_series = diff_times
                     .iter()
@@ -565,12 +560,15 @@ impl Engine {
         timings.insert("estimate".to_string(), ms(stage));
 
         let scale = clip.scale;
-        let to_display = |e: EllipseParams| EllipseParams {
-            cx: e.cx / scale + clip.origin.0,
-            cy: e.cy / scale + clip.origin.1,
-            a: e.a / scale,
-            b: e.b / scale,
-            theta: e.theta,
+        let to_display = |e: EllipseParams| {
+            let (cx, cy) = clip.to_display(e.cx, e.cy);
+            EllipseParams {
+                cx,
+                cy,
+                a: e.a / scale,
+                b: e.b / scale,
+                theta: e.theta,
+            }
         };
         let diagnostics = Diagnostics {
             tracker: self.tracker.name(),
@@ -580,17 +578,20 @@ impl Engine {
             object_ellipse: object.map(to_display),
             rotation_centre: rotation_axis
                 .or_else(|| object.map(|e| (e.cx, e.cy)))
-                .map(|(x, y)| (x / scale + clip.origin.0, y / scale + clip.origin.1)),
+                .map(|(x, y)| clip.to_display(x, y)),
             tracks: tracks
                 .as_ref()
                 .map(|t| {
                     t.summaries
                         .iter()
-                        .map(|s| TrackSummary {
-                            x: s.x / scale + clip.origin.0,
-                            y: s.y / scale + clip.origin.1,
-                            ellipse: s.ellipse.map(to_display),
-                            kept: s.kept,
+                        .map(|s| {
+                            let (x, y) = clip.to_display(s.x, s.y);
+                            TrackSummary {
+                                x,
+                                y,
+                                ellipse: s.ellipse.map(to_display),
+                                kept: s.kept,
+                            }
                         })
                         .collect()
                 })
@@ -751,7 +752,7 @@ struct GeometryAttempt {
     axis: (f64, f64),
     map: PlaneMap,
     score: f64,
-    outcome: Option<PolarOutcome>,
+    outcome: PolarOutcome,
 }
 
 /// The trajectories' common ellipse (centre and shape) at the swept region's radius, when
@@ -831,18 +832,17 @@ fn symmetry_order(autocorrelation: &[f64]) -> u32 {
 }
 
 fn run_polar(
-    correlator: &PolarCorrelator,
-    spectra: &[PolarSpectra],
+    cache: &mut CorrelationCache<'_>,
     times: &[f64],
     window: Range<usize>,
     options: &MeasureOptions,
-) -> Option<PolarOutcome> {
+) -> PolarOutcome {
     // Symmetry from a few frames' autocorrelations.
     let sample: Vec<usize> = window.clone().step_by((window.len() / 6).max(1)).collect();
     let mean_auto = |channels: Channels| {
         let mut sum: Option<Vec<f64>> = None;
         for &i in &sample {
-            let auto = correlator.correlate_channels(&spectra[i], &spectra[i], channels);
+            let auto = cache.self_correlation(i, channels);
             match sum.as_mut() {
                 None => sum = Some(auto),
                 Some(s) => s.iter_mut().zip(auto).for_each(|(a, b)| *a += b),
@@ -855,8 +855,7 @@ fn run_polar(
     let fold_order = options.blade_count.unwrap_or(symmetry_gray).max(1);
     let fold_deg = 360.0 / fold_order as f64;
 
-    let mut cache = CorrelationCache::new(correlator, spectra);
-    let starts = initial_rates(&mut cache, times, window.clone(), fold_deg);
+    let starts = initial_rates(cache, times, window.clone(), fold_deg);
     let lag1: Vec<f64> = (window.start..window.end - 1)
         .map(|i| {
             super::polar::peaks(cache.get(i, i + 1), 1, 1.0)
@@ -868,7 +867,7 @@ fn run_polar(
     let lag1_score = median(&lag1).unwrap_or(0.0);
     let mut hypotheses: Vec<Hypothesis> = Vec::new();
     for (rate, _) in starts {
-        if let Some(h) = follow(&mut cache, times, window.clone(), rate, fold_deg) {
+        if let Some(h) = follow(cache, times, window.clone(), rate, fold_deg) {
             // Different starts often converge on one speed: keep the best of each.
             let duplicate = hypotheses.iter_mut().find(|o| {
                 (o.model.omega - h.model.omega).abs() <= 0.01 * h.model.omega.abs().max(1.0)
@@ -896,13 +895,13 @@ fn run_polar(
         lag1_score,
         "polar symmetry"
     );
-    Some(PolarOutcome {
+    PolarOutcome {
         hypotheses,
         fold_deg,
         symmetry_gray,
         symmetry_full,
         lag1_score,
-    })
+    }
 }
 
 fn hypothesis_window_rate(

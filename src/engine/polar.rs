@@ -50,15 +50,13 @@ pub struct PolarSpectra {
     /// (channel 0 = luma, 1 and 2 = colour). The rings are real, so their spectra are
     /// Hermitian: only frequencies 0..=angles/2 are kept.
     pub spectra: Vec<Vec<Complex32>>,
-    /// Fraction of samples that fell inside the picture.
-    pub coverage: f64,
     /// Σ|spectrum|² over the luma spectra, and over every channel: the correlation's
     /// normalisation, worked out once per frame rather than once per pair.
     energy: [f64; 2],
 }
 
 impl PolarSpectra {
-    fn new(spectra: Vec<Vec<Complex32>>, coverage: f64) -> Self {
+    fn new(spectra: Vec<Vec<Complex32>>) -> Self {
         let mut energy = [0.0f64; 2];
         for (index, spectrum) in spectra.iter().enumerate() {
             // Parseval over the whole spectrum: every frequency but 0 and Nyquist stands for
@@ -77,11 +75,7 @@ impl PolarSpectra {
             }
             energy[1] += e;
         }
-        Self {
-            spectra,
-            coverage,
-            energy,
-        }
+        Self { spectra, energy }
     }
 
     /// This frame's spectra minus `earlier`'s: the spectra of the difference picture.
@@ -92,7 +86,6 @@ impl PolarSpectra {
                 .zip(&earlier.spectra)
                 .map(|(later, earlier)| later.iter().zip(earlier).map(|(l, e)| l - e).collect())
                 .collect(),
-            self.coverage.min(earlier.coverage),
         )
     }
 
@@ -170,7 +163,6 @@ impl PolarCorrelator {
         let (width, height) = (frame.width(), frame.height());
         let n = self.grid.angles;
         let mut spectra = Vec::with_capacity(3 * self.grid.rings);
-        let mut inside = 0usize;
         let mut samples = vec![0.0f32; n];
         let mut buffer = vec![Complex32::new(0.0, 0.0); n];
         for (ring, positions) in self.positions.chunks(n).enumerate() {
@@ -191,7 +183,6 @@ impl PolarCorrelator {
                 })
                 .collect();
             let valid = taps.iter().filter(|t| t.is_some()).count();
-            inside += valid;
             // Outer rings carry more angular information per degree.
             let radius_weight = (ring_radius(&self.grid, ring) / self.grid.radius_px) as f32;
             for &(plane, channel_weight) in &planes {
@@ -230,7 +221,7 @@ impl PolarCorrelator {
                 spectra.push(buffer[..=n / 2].to_vec());
             }
         }
-        PolarSpectra::new(spectra, inside as f64 / self.positions.len().max(1) as f64)
+        PolarSpectra::new(spectra)
     }
 
     /// Circular cross-correlation of two frames over rotation, upsampled; index `m` of the
@@ -272,12 +263,6 @@ impl PolarCorrelator {
         // cross spectrum is n × the circular correlation: this makes a perfect match 1.
         let norm = (energy_a * energy_b).sqrt().max(1e-12);
         padded.iter().map(|c| c.re as f64 / norm).collect()
-    }
-
-    /// Rotational self-similarity of one frame: the correlation with itself, same layout as
-    /// [`Self::correlate`].
-    pub fn autocorrelate(&self, a: &PolarSpectra) -> Vec<f64> {
-        self.correlate(a, a)
     }
 }
 
@@ -500,10 +485,10 @@ mod tests {
             128.0 + 60.0 * (3.0 * phi).cos() * (r * 0.08).sin() + 20.0 * (6.0 * phi + r * 0.1).sin()
         });
         let spectra = correlator.spectra(&symmetric);
-        let auto = correlator.autocorrelate(&spectra);
+        let auto = correlator.correlate(&spectra, &spectra);
         assert!(symmetry_score(&auto, 3) > 0.95);
         let plain = correlator.spectra(&polar_frame(200, centre, texture(0.0)));
-        let auto = correlator.autocorrelate(&plain);
+        let auto = correlator.correlate(&plain, &plain);
         assert!(
             symmetry_score(&auto, 3) < 0.5,
             "{}",

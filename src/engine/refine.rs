@@ -66,47 +66,56 @@ const FINE: Resolution = Resolution {
 };
 
 /// Share of the spread picture's variance inside the ellipse that its per-ring means explain
-/// (1 = perfectly concentric). Rings are weighted by radius, like area.
-fn concentricity(spread: &Plane, map: &PlaneMap, radius_px: f64, resolution: Resolution) -> f64 {
+/// (1 = perfectly concentric). Rings are weighted by radius, like area. `directions` are the
+/// (sin, cos) of the angles sampled around each ring.
+fn concentricity(
+    spread: &Plane,
+    map: &PlaneMap,
+    radius_px: f64,
+    rings: usize,
+    directions: &[(f64, f64)],
+) -> f64 {
+    let mut ring_stats = Vec::with_capacity(rings);
+    let (mut sum, mut count) = (0.0f64, 0.0f64);
+    for ring in 0..rings {
+        let radius = radius_px * (0.08 + 0.87 * (ring as f64 + 0.5) / rings as f64);
+        let mut values = Vec::with_capacity(directions.len());
+        for &(sin, cos) in directions {
+            let (x, y) = map.to_image(radius * cos, radius * sin);
+            if let Some(v) = spread.sample(x, y) {
+                values.push(v as f64);
+            }
+        }
+        // A ring mostly outside the picture says nothing about this geometry.
+        if values.len() * 4 < directions.len() * 3 {
+            return 0.0;
+        }
+        let weight = radius / values.len() as f64;
+        let ring_sum: f64 = values.iter().sum();
+        let ring_mean = ring_sum / values.len() as f64;
+        let ring_sq: f64 = values.iter().map(|v| v * v).sum();
+        sum += weight * ring_sum;
+        count += weight * values.len() as f64;
+        ring_stats.push((weight, values.len() as f64, ring_mean, ring_sq));
+    }
+    let grand = sum / count.max(1e-12);
     let (mut explained, mut total) = (0.0f64, 0.0f64);
-    {
-        let plane = spread;
-        let mut ring_stats = Vec::with_capacity(resolution.rings);
-        let (mut sum, mut count) = (0.0f64, 0.0f64);
-        let directions: Vec<(f64, f64)> = (0..resolution.angles)
-            .map(|j| (std::f64::consts::TAU * j as f64 / resolution.angles as f64).sin_cos())
-            .collect();
-        for ring in 0..resolution.rings {
-            let radius = radius_px * (0.08 + 0.87 * (ring as f64 + 0.5) / resolution.rings as f64);
-            let mut values = Vec::with_capacity(resolution.angles);
-            for &(sin, cos) in &directions {
-                let (x, y) = map.to_image(radius * cos, radius * sin);
-                if let Some(v) = plane.sample(x, y) {
-                    values.push(v as f64);
-                }
-            }
-            // A ring mostly outside the picture says nothing about this geometry.
-            if values.len() * 4 < resolution.angles * 3 {
-                return 0.0;
-            }
-            let weight = radius / values.len() as f64;
-            let ring_mean = values.iter().sum::<f64>() / values.len() as f64;
-            let ring_sq: f64 = values.iter().map(|v| v * v).sum();
-            sum += weight * values.iter().sum::<f64>();
-            count += weight * values.len() as f64;
-            ring_stats.push((weight, values.len() as f64, ring_mean, ring_sq));
-        }
-        let grand = sum / count.max(1e-12);
-        for (weight, n, ring_mean, ring_sq) in ring_stats {
-            explained += weight * n * (ring_mean - grand).powi(2);
-            total += weight * (ring_sq - 2.0 * grand * ring_mean * n + grand * grand * n);
-        }
+    for (weight, n, ring_mean, ring_sq) in ring_stats {
+        explained += weight * n * (ring_mean - grand).powi(2);
+        total += weight * (ring_sq - 2.0 * grand * ring_mean * n + grand * grand * n);
     }
     if total <= 1e-9 {
         0.0
     } else {
         explained / total
     }
+}
+
+/// (sin, cos) of `angles` evenly spaced angles around a turn.
+fn directions(angles: usize) -> Vec<(f64, f64)> {
+    (0..angles)
+        .map(|j| (std::f64::consts::TAU * j as f64 / angles as f64).sin_cos())
+        .collect()
 }
 
 /// The image of the rotation axis that makes the flicker picture most concentric under the
@@ -118,9 +127,10 @@ pub fn refine_axis(
     rate_deg_s: f64,
 ) -> Option<(f64, f64)> {
     let spread = spread_over_turns(frames, rate_deg_s)?;
-    let score = |axis: (f64, f64), resolution: Resolution| {
+    let (coarse, fine) = (directions(COARSE.angles), directions(FINE.angles));
+    let score = |axis: (f64, f64), rings: usize, directions: &[(f64, f64)]| {
         PlaneMap::from_ellipse_and_axis(ellipse, axis)
-            .map(|map| concentricity(&spread, &map, map.plane_radius(ellipse), resolution))
+            .map(|map| concentricity(&spread, &map, map.plane_radius(ellipse), rings, directions))
             .unwrap_or(0.0)
     };
     // A wide, coarse search: under perspective and for a thick object the axis can image a
@@ -131,8 +141,8 @@ pub fn refine_axis(
         10,
         0.05,
         1,
-        |axis| score(axis, COARSE),
-        |axis| score(axis, FINE),
+        |axis| score(axis, COARSE.rings, &coarse),
+        |axis| score(axis, FINE.rings, &fine),
     ))
 }
 
@@ -170,7 +180,7 @@ pub fn geometry_by_agreement(
         .collect();
     // The outline's shape stays as measured: polishing it too lets a symmetric object's
     // look-alike rotations agree better than the true one.
-    let score = |axis: (f64, f64), detail: Resolution, pairs: &[(Frame, Frame)]| -> f64 {
+    let score = |axis: (f64, f64), detail: Resolution, pairs: &[&(Frame, Frame)]| -> f64 {
         let Some(map) = PlaneMap::from_ellipse_and_axis(outline, axis) else {
             return 0.0;
         };
@@ -196,7 +206,8 @@ pub fn geometry_by_agreement(
     };
     // The grid is judged on half the pairs at a coarser sampling (enough to find the hills),
     // the best few are climbed with everything.
-    let grid_pairs: Vec<(Frame, Frame)> = pairs.iter().step_by(2).cloned().collect();
+    let grid_pairs: Vec<&(Frame, Frame)> = pairs.iter().step_by(2).collect();
+    let all_pairs: Vec<&(Frame, Frame)> = pairs.iter().collect();
     let axis = search_axis(
         (outline.cx, outline.cy),
         0.05 * outline.a,
@@ -204,7 +215,7 @@ pub fn geometry_by_agreement(
         0.3,
         AGREEMENT_SEEDS,
         |axis| score(axis, AGREEMENT_GRID, &grid_pairs),
-        |axis| score(axis, AGREEMENT_FINE, &pairs),
+        |axis| score(axis, AGREEMENT_FINE, &all_pairs),
     );
     Some((*outline, axis))
 }

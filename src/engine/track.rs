@@ -228,10 +228,7 @@ impl Tracker for LucasKanade {
     }
 
     fn track(&self, frames: &[Frame], queries: &[(f64, f64)]) -> Result<Vec<Track>, EngineError> {
-        let pyramids: Vec<Vec<Level>> = frames
-            .iter()
-            .map(|f| build_pyramid(&f.gray, self.levels))
-            .collect();
+        let pyramids = super::parallel::map(frames, |f| build_pyramid(&f.gray, self.levels));
         // Points are independent: split them over the available cores.
         let tracks = super::parallel::map(queries, |&start| self.track_query(&pyramids, start));
         Ok(tracks)
