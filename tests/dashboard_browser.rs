@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use futures_util::FutureExt;
 use serde_json::{Value, json};
-use service_support::{TestServer, clip};
+use service_support::{TestServer, clip, metrics};
 use spinrate::render::{PLOT_WIDTH, overlay_size};
 use spinrate::service::Components;
 
@@ -480,14 +480,7 @@ async fn a_clip_uploaded_through_the_dashboard_is_measured_and_shown() {
         // While it waits, the page keeps polling; unchanged answers are empty 304s.
         let started = Instant::now();
         loop {
-            let metrics = idle_http
-                .get(format!("{idle_base}/metrics"))
-                .send()
-                .await
-                .unwrap()
-                .text()
-                .await
-                .unwrap();
+            let metrics = metrics(&idle_http, &idle_base).await;
             let not_modified = |route: &str| {
                 metrics.contains(&format!(
                     "spinrate_http_requests_total{{route=\"{route}\",method=\"GET\",status=\"304\"}}"

@@ -2,12 +2,9 @@
 //! the clips are rendered and encoded (H.264, the `ffmpeg` CLI) by the test itself, then
 //! decoded and measured exactly as a user's clip would be.
 
-use std::sync::atomic::AtomicBool;
-
-use spinrate::engine::track::LucasKanade;
+use spinrate::cli::estimate::{builtin_engine, measure_offline};
 use spinrate::engine::{
-    CandidateOrigin, Engine, Flag, JobControl, MeasureOptions, Measurement, Method, RpmRange,
-    Status, TimeWindow,
+    CandidateOrigin, Flag, MeasureOptions, Measurement, Method, RpmRange, Status, TimeWindow,
 };
 use spinrate::synth::{Pattern, SynthSpec, rpm_at, write_clip};
 
@@ -15,15 +12,7 @@ fn measure(spec: &SynthSpec, options: &MeasureOptions) -> Measurement {
     let dir = tempfile::tempdir().expect("temp dir");
     let path = dir.path().join("clip.mp4");
     write_clip(spec, &path).expect("synthetic clip is written");
-    let engine = Engine::new(Box::new(LucasKanade::default()));
-    let cancel = AtomicBool::new(false);
-    let control = JobControl {
-        progress: &|_| {},
-        cancel: &cancel,
-    };
-    engine
-        .measure(&path, options, &control)
-        .expect("a synthetic clip is measurable")
+    measure_offline(&builtin_engine(), &path, options).expect("a synthetic clip is measurable")
 }
 
 /// The exact mean speed over the frames the measurement used.

@@ -12,14 +12,14 @@ mod service_support;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use flow_models::{RotationModel, prerequisites, write_rotation_model};
 use service_support::{TestServer, submit, wait_finished};
+use spinrate::cli::estimate::measure_offline;
 use spinrate::engine::onnx_flow::{OnnxFlowConfig, OnnxFlowTracker};
 use spinrate::engine::pipeline::WORKING_SIDE;
-use spinrate::engine::{Engine, JobControl, MeasureOptions, Measurement, Method};
+use spinrate::engine::{Engine, MeasureOptions, Measurement, Method};
 use spinrate::service::Components;
 use spinrate::synth::{SynthSpec, write_clip};
 
@@ -75,14 +75,7 @@ fn onnx_tracker(runtime: &Path, model: &Path) -> OnnxFlowTracker {
 }
 
 fn measure(engine: &Engine, clip: &Path, options: &MeasureOptions) -> Measurement {
-    let cancel = AtomicBool::new(false);
-    let control = JobControl {
-        progress: &|_| {},
-        cancel: &cancel,
-    };
-    engine
-        .measure(clip, options, &control)
-        .expect("the clip is measurable")
+    measure_offline(engine, clip, options).expect("the clip is measurable")
 }
 
 #[test]

@@ -15,22 +15,6 @@ use spinrate::service::Components;
 
 const FINISH_LIMIT: Duration = Duration::from_secs(120);
 
-/// The built-in tracker, after a pause: keeps a job running long enough to act on it.
-struct SlowTracker {
-    delay: Duration,
-}
-
-impl Tracker for SlowTracker {
-    fn name(&self) -> String {
-        "slow-lucas-kanade".into()
-    }
-
-    fn track(&self, frames: &[Frame], queries: &[(f64, f64)]) -> Result<Vec<Track>, EngineError> {
-        std::thread::sleep(self.delay);
-        LucasKanade::default().track(frames, queries)
-    }
-}
-
 /// Panics on its first call, then tracks normally.
 struct PanicsOnce {
     fired: AtomicBool,
@@ -99,12 +83,7 @@ async fn an_upload_is_measured_and_served_with_etags_diagnostics_and_metrics() {
     assert!(job["error"].is_null());
 
     // A polling dashboard gets 304 until the job changes.
-    let first = server
-        .client
-        .get(server.url(&location))
-        .send()
-        .await
-        .unwrap();
+    let first = server.get(&location).await;
     let etag = first.headers()["etag"].to_str().unwrap().to_owned();
     let again = server
         .client
@@ -117,11 +96,8 @@ async fn an_upload_is_measured_and_served_with_etags_diagnostics_and_metrics() {
     assert_eq!(again.headers()["etag"].to_str().unwrap(), etag);
 
     let diagnostics: Value = server
-        .client
-        .get(server.url(&format!("{location}/diagnostics")))
-        .send()
+        .get(&format!("{location}/diagnostics"))
         .await
-        .unwrap()
         .json()
         .await
         .unwrap();
@@ -139,15 +115,7 @@ async fn an_upload_is_measured_and_served_with_etags_diagnostics_and_metrics() {
     assert_eq!(list["jobs"][0]["id"], id.as_str());
     assert!(list["next_cursor"].is_null());
 
-    let metrics = server
-        .client
-        .get(server.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = metrics(&server.client, &server.base).await;
     assert!(
         metrics.contains("spinrate_jobs_finished_total{status=\"succeeded\"} 1"),
         "{metrics}"
@@ -162,12 +130,7 @@ async fn an_upload_is_measured_and_served_with_etags_diagnostics_and_metrics() {
         ),
         "{metrics}"
     );
-    let ready = server
-        .client
-        .get(server.url("/readyz"))
-        .send()
-        .await
-        .unwrap();
+    let ready = server.get("/readyz").await;
     assert_eq!(ready.status(), 200);
     server.shutdown().await;
 }
@@ -277,39 +240,19 @@ async fn every_bad_input_gets_a_clear_error_and_nothing_is_stored() {
             format!("/v1/jobs/{id}"),
             format!("/v1/jobs/{id}/diagnostics"),
         ] {
-            let missing = client.get(server.url(&path)).send().await.unwrap();
+            let missing = server.get(&path).await;
             assert_eq!(expect_error(missing, 404).await["code"], "job_not_found");
         }
-        let cancel = client
-            .post(server.url(&format!("/v1/jobs/{id}/cancel")))
-            .send()
-            .await
-            .unwrap();
+        let cancel = server.cancel(id).await;
         assert_eq!(expect_error(cancel, 404).await["code"], "job_not_found");
     }
-    let bad_query = client
-        .get(server.url("/v1/jobs?limit=0"))
-        .send()
-        .await
-        .unwrap();
+    let bad_query = server.get("/v1/jobs?limit=0").await;
     assert_eq!(expect_error(bad_query, 400).await["field"], "limit");
-    let bad_status = client
-        .get(server.url("/v1/jobs?status=done"))
-        .send()
-        .await
-        .unwrap();
+    let bad_status = server.get("/v1/jobs?status=done").await;
     assert_eq!(expect_error(bad_status, 400).await["field"], "status");
 
     // The server is still up, stored no job and left no file behind.
-    assert_eq!(
-        client
-            .get(server.url("/healthz"))
-            .send()
-            .await
-            .unwrap()
-            .status(),
-        200
-    );
+    assert_eq!(server.get("/healthz").await.status(), 200);
     assert_eq!(
         list_jobs(client, base, "").await["jobs"],
         serde_json::json!([])
@@ -421,11 +364,7 @@ async fn a_full_queue_answers_503_with_retry_after_and_keeps_what_it_accepted() 
     assert_eq!(ids, vec![second.as_str(), first.as_str()], "newest first");
 
     // Cancelling a queued job frees its slot.
-    let canceled = client
-        .post(server.url(&format!("/v1/jobs/{first}/cancel")))
-        .send()
-        .await
-        .unwrap();
+    let canceled = server.cancel(&first).await;
     assert_eq!(canceled.status(), 200);
     submit(client, base, &clip).await;
 
@@ -439,7 +378,7 @@ async fn a_full_queue_answers_503_with_retry_after_and_keeps_what_it_accepted() 
     let rest = list_jobs(client, base, &format!("?limit=2&cursor={cursor}")).await;
     assert_eq!(rest["jobs"][0]["id"], first.as_str());
     assert!(rest["next_cursor"].is_null());
-    let ready = client.get(server.url("/readyz")).send().await.unwrap();
+    let ready = server.get("/readyz").await;
     assert_eq!(
         ready.status(),
         200,
@@ -464,20 +403,12 @@ async fn queued_and_running_jobs_can_be_canceled_and_finished_ones_cannot() {
     let queued = submit(client, base, &clip).await;
     wait_running(client, base, &running, FINISH_LIMIT).await;
 
-    let response = client
-        .post(server.url(&format!("/v1/jobs/{queued}/cancel")))
-        .send()
-        .await
-        .unwrap();
+    let response = server.cancel(&queued).await;
     assert_eq!(response.status(), 200);
     let job: Value = response.json().await.unwrap();
     assert_eq!(job["status"], "canceled");
 
-    let response = client
-        .post(server.url(&format!("/v1/jobs/{running}/cancel")))
-        .send()
-        .await
-        .unwrap();
+    let response = server.cancel(&running).await;
     assert_eq!(response.status(), 202);
     let job: Value = response.json().await.unwrap();
     assert_eq!(
@@ -489,20 +420,12 @@ async fn queued_and_running_jobs_can_be_canceled_and_finished_ones_cannot() {
     assert!(job["result"].is_null());
 
     for id in [&queued, &running] {
-        let again = client
-            .post(server.url(&format!("/v1/jobs/{id}/cancel")))
-            .send()
-            .await
-            .unwrap();
+        let again = server.cancel(id).await;
         assert_eq!(
             expect_error(again, 409).await["code"],
             "job_already_finished"
         );
-        let diagnostics = client
-            .get(server.url(&format!("/v1/jobs/{id}/diagnostics")))
-            .send()
-            .await
-            .unwrap();
+        let diagnostics = server.get(&format!("/v1/jobs/{id}/diagnostics")).await;
         assert_eq!(
             expect_error(diagnostics, 404).await["code"],
             "no_diagnostics"
@@ -526,12 +449,7 @@ async fn a_job_over_its_time_limit_fails_with_job_timeout() {
     let clips = tempfile::tempdir().unwrap();
     let clip = clip(clips.path(), "a.mp4", 60.0, 30);
     let id = submit(&server.client, &server.base, &clip).await;
-    let diagnostics = server
-        .client
-        .get(server.url(&format!("/v1/jobs/{id}/diagnostics")))
-        .send()
-        .await
-        .unwrap();
+    let diagnostics = server.get(&format!("/v1/jobs/{id}/diagnostics")).await;
     assert_eq!(
         expect_error(diagnostics, 409).await["code"],
         "job_not_finished"
@@ -539,15 +457,7 @@ async fn a_job_over_its_time_limit_fails_with_job_timeout() {
     let job = wait_finished(&server.client, &server.base, &id, FINISH_LIMIT).await;
     assert_eq!(job["status"], "failed", "{job}");
     assert_eq!(job["error"]["code"], "job_timeout");
-    let metrics = server
-        .client
-        .get(server.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = metrics(&server.client, &server.base).await;
     assert!(
         metrics.contains("spinrate_job_failures_total{code=\"job_timeout\"} 1"),
         "{metrics}"
@@ -582,7 +492,7 @@ async fn a_panicking_measurement_fails_only_its_own_job() {
 
     let job = wait_finished(client, base, &fine, FINISH_LIMIT).await;
     assert_eq!(job["status"], "succeeded", "{job}");
-    let ready = client.get(server.url("/readyz")).send().await.unwrap();
+    let ready = server.get("/readyz").await;
     assert_eq!(ready.status(), 200, "the worker survived the panic");
     server.shutdown().await;
 }

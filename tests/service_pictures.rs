@@ -4,32 +4,18 @@
 
 mod service_support;
 
-use std::sync::Arc;
 use std::time::Duration;
 
 use serde_json::Value;
 use service_support::*;
-use spinrate::engine::image::Frame;
-use spinrate::engine::track::LucasKanade;
-use spinrate::engine::{Engine, EngineError, Track, Tracker};
 use spinrate::render::{CENTRE_COLOUR, PLOT_HEIGHT, PLOT_WIDTH, overlay_size};
 use spinrate::service::Components;
-use spinrate::service::pictures::DiagnosticPictures;
 
 const FINISH_LIMIT: Duration = Duration::from_secs(120);
 const PICTURES: [&str; 2] = ["overlay.png", "plot.png"];
 
-async fn get(server: &TestServer, path: &str) -> reqwest::Response {
-    server
-        .client
-        .get(server.url(path))
-        .send()
-        .await
-        .expect("GET")
-}
-
 async fn png(server: &TestServer, path: &str) -> (reqwest::header::HeaderMap, image::RgbImage) {
-    let response = get(server, path).await;
+    let response = server.get(path).await;
     assert_eq!(response.status(), 200, "{path}");
     let headers = response.headers().clone();
     assert_eq!(headers["content-type"], "image/png", "{path}");
@@ -65,7 +51,8 @@ async fn a_succeeded_job_has_an_overlay_and_a_plot_of_the_announced_size() {
             .contains("immutable")
     );
     let upscale = f64::from(overlay.width()) / 320.0;
-    let diagnostics: Value = get(&server, &format!("/v1/jobs/{id}/diagnostics"))
+    let diagnostics: Value = server
+        .get(&format!("/v1/jobs/{id}/diagnostics"))
         .await
         .json()
         .await
@@ -111,7 +98,7 @@ async fn a_succeeded_job_has_an_overlay_and_a_plot_of_the_announced_size() {
     assert_eq!(job["status"], "failed", "{job}");
     for picture in PICTURES {
         let error = expect_error(
-            get(&server, &format!("/v1/jobs/{failed_id}/{picture}")).await,
+            server.get(&format!("/v1/jobs/{failed_id}/{picture}")).await,
             404,
         )
         .await;
@@ -120,34 +107,18 @@ async fn a_succeeded_job_has_an_overlay_and_a_plot_of_the_announced_size() {
     server.shutdown().await;
 }
 
-/// The built-in tracker after a pause, so a job stays running while the test looks at it.
-struct SlowTracker;
-
-impl Tracker for SlowTracker {
-    fn name(&self) -> String {
-        "slow-lucas-kanade".into()
-    }
-
-    fn track(&self, frames: &[Frame], queries: &[(f64, f64)]) -> Result<Vec<Track>, EngineError> {
-        std::thread::sleep(Duration::from_secs(3));
-        LucasKanade::default().track(frames, queries)
-    }
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pictures_of_a_running_job_answer_409() {
-    let mut components = Components::with_engine(Engine::new(Box::new(SlowTracker)));
-    components
-        .hooks
-        .push(Arc::new(DiagnosticPictures::default()));
+    let components = Components::standard_with_tracker(Box::new(SlowTracker {
+        delay: Duration::from_secs(3),
+    }));
     let server = TestServer::start(|c| c.workers = 1, components).await;
     let clips = tempfile::tempdir().unwrap();
     let clip = clip(clips.path(), "spin.mp4", 60.0, 60);
     let id = submit(&server.client, &server.base, &clip).await;
     wait_running(&server.client, &server.base, &id, FINISH_LIMIT).await;
     for picture in PICTURES {
-        let error =
-            expect_error(get(&server, &format!("/v1/jobs/{id}/{picture}")).await, 409).await;
+        let error = expect_error(server.get(&format!("/v1/jobs/{id}/{picture}")).await, 409).await;
         assert_eq!(error["code"], "job_not_finished");
     }
     // Once it has finished, the pictures are there.
@@ -167,28 +138,21 @@ async fn pictures_of_unknown_queued_and_canceled_jobs_get_clear_errors() {
         "/v1/jobs/0190a1b2-c3d4-7e5f-8a9b-0c1d2e3f4a5b/overlay.png",
         "/v1/jobs/not-a-uuid/plot.png",
     ] {
-        let error = expect_error(get(&server, path).await, 404).await;
+        let error = expect_error(server.get(path).await, 404).await;
         assert_eq!(error["code"], "job_not_found", "{path}");
     }
     let clips = tempfile::tempdir().unwrap();
     let clip = clip(clips.path(), "spin.mp4", 60.0, 30);
     let id = submit(&server.client, &server.base, &clip).await;
     for picture in PICTURES {
-        let error =
-            expect_error(get(&server, &format!("/v1/jobs/{id}/{picture}")).await, 409).await;
+        let error = expect_error(server.get(&format!("/v1/jobs/{id}/{picture}")).await, 409).await;
         assert_eq!(error["code"], "job_not_finished");
         assert!(error["message"].as_str().unwrap().contains("queued"));
     }
-    let canceled = server
-        .client
-        .post(server.url(&format!("/v1/jobs/{id}/cancel")))
-        .send()
-        .await
-        .unwrap();
+    let canceled = server.cancel(&id).await;
     assert_eq!(canceled.status(), 200);
     for picture in PICTURES {
-        let error =
-            expect_error(get(&server, &format!("/v1/jobs/{id}/{picture}")).await, 404).await;
+        let error = expect_error(server.get(&format!("/v1/jobs/{id}/{picture}")).await, 404).await;
         assert_eq!(error["code"], "no_diagnostics");
     }
     server.shutdown().await;
@@ -224,12 +188,7 @@ async fn the_job_list_answers_304_until_a_job_on_it_changes() {
     assert_eq!(list(Some(added_etag.clone())).await.unwrap().status(), 304);
 
     // Canceling changes the job's revision, so the page changes too.
-    let canceled = server
-        .client
-        .post(server.url(&format!("/v1/jobs/{id}/cancel")))
-        .send()
-        .await
-        .unwrap();
+    let canceled = server.cancel(&id).await;
     assert_eq!(canceled.status(), 200);
     let changed = list(Some(added_etag.clone())).await.unwrap();
     assert_eq!(changed.status(), 200);

@@ -5,7 +5,7 @@ mod service_support;
 
 use std::collections::BTreeSet;
 use std::io::{BufRead, BufReader};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
@@ -99,12 +99,17 @@ async fn all_jobs(client: &reqwest::Client, base: &str) -> Vec<Value> {
         .clone()
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn kill_9_mid_job_then_restart_finishes_every_job_exactly_once() {
+/// A temporary root (kept alive by the caller), its data directory, a 60 RPM clip and a client.
+fn fixture() -> (tempfile::TempDir, PathBuf, PathBuf, reqwest::Client) {
     let root = tempfile::tempdir().unwrap();
     let data_dir = root.path().join("data");
     let clip = clip(root.path(), "spin.mp4", 60.0, 90);
-    let client = client();
+    (root, data_dir, clip, client())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn kill_9_mid_job_then_restart_finishes_every_job_exactly_once() {
+    let (_root, data_dir, clip, client) = fixture();
 
     let server = ServerProcess::spawn(&data_dir, &["--workers", "1"]);
     let mut ids = Vec::new();
@@ -143,14 +148,7 @@ async fn kill_9_mid_job_then_restart_finishes_every_job_exactly_once() {
         }
     }
     // The second process finished each remaining job once: no job was measured twice by it.
-    let metrics = client
-        .get(format!("{}/metrics", server.base))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = metrics(&client, &server.base).await;
     let expected = format!(
         "spinrate_jobs_finished_total{{status=\"succeeded\"}} {}",
         3 - finished_before_kill
@@ -160,10 +158,7 @@ async fn kill_9_mid_job_then_restart_finishes_every_job_exactly_once() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_lets_the_running_job_finish_and_leaves_queued_ones_for_the_next_start() {
-    let root = tempfile::tempdir().unwrap();
-    let data_dir = root.path().join("data");
-    let clip = clip(root.path(), "spin.mp4", 60.0, 90);
-    let client = client();
+    let (_root, data_dir, clip, client) = fixture();
 
     let server = ServerProcess::spawn(
         &data_dir,
@@ -197,10 +192,7 @@ async fn sigterm_lets_the_running_job_finish_and_leaves_queued_ones_for_the_next
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_job_still_running_after_the_grace_period_runs_again_on_the_next_start() {
-    let root = tempfile::tempdir().unwrap();
-    let data_dir = root.path().join("data");
-    let clip = clip(root.path(), "spin.mp4", 60.0, 90);
-    let client = client();
+    let (_root, data_dir, clip, client) = fixture();
 
     let server = ServerProcess::spawn(
         &data_dir,

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::engine::stats::median;
-use crate::engine::{MeasureOptions, Method, TimeWindow, decode};
+use crate::engine::{Method, TimeWindow, decode};
 
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
@@ -57,13 +57,10 @@ fn collect_clips(inputs: &[PathBuf]) -> Vec<PathBuf> {
 }
 
 fn is_video(path: &Path) -> bool {
-    matches!(
-        path.extension()
-            .and_then(|e| e.to_str())
-            .map(str::to_ascii_lowercase)
-            .as_deref(),
-        Some("mp4" | "mov" | "mkv" | "webm" | "avi")
-    )
+    path.extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .is_some_and(|ext| super::VIDEO_EXTENSIONS.contains(&ext.as_str()))
 }
 
 /// Peak resident memory of this process so far (Linux), MiB.
@@ -83,12 +80,7 @@ pub fn run(args: BenchArgs) -> i32 {
         eprintln!("error: invalid_options: no video files among the inputs");
         return 2;
     }
-    let engine = super::estimate::builtin_engine();
-    let options = MeasureOptions {
-        window: args.window,
-        method: args.method,
-        ..MeasureOptions::default()
-    };
+    let (engine, options) = super::estimate::builtin_setup(args.window, args.method);
     let cores = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);

@@ -80,6 +80,17 @@ pub fn builtin_engine() -> Engine {
     Engine::new(Box::new(crate::engine::track::LucasKanade::default()))
 }
 
+/// The built-in engine and the options `eval` and `bench` measure with: a window and a method,
+/// everything else the default.
+pub fn builtin_setup(window: Option<TimeWindow>, method: Method) -> (Engine, MeasureOptions) {
+    let options = MeasureOptions {
+        window,
+        method,
+        ..MeasureOptions::default()
+    };
+    (builtin_engine(), options)
+}
+
 pub fn run(args: EstimateArgs) -> i32 {
     let options = match args.options() {
         Ok(options) => options,

@@ -4,7 +4,8 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::engine::{MeasureOptions, Method, TimeWindow};
+use crate::engine::stats::nearest_rank;
+use crate::engine::{Method, TimeWindow};
 
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
@@ -101,7 +102,7 @@ fn find_clip(dir: &Path, video: &str) -> Option<PathBuf> {
         return Some(direct);
     }
     for folder in [dir.to_path_buf(), dir.join("videos")] {
-        for ext in ["mp4", "mov", "mkv", "webm", "avi"] {
+        for ext in super::VIDEO_EXTENSIONS {
             let candidate = folder.join(format!("{video}.{ext}"));
             if candidate.is_file() {
                 return Some(candidate);
@@ -153,12 +154,7 @@ pub fn run(args: EvalArgs) -> i32 {
             return 2;
         }
     };
-    let engine = super::estimate::builtin_engine();
-    let options = MeasureOptions {
-        window: args.window,
-        method: args.method,
-        ..MeasureOptions::default()
-    };
+    let (engine, options) = super::estimate::builtin_setup(args.window, args.method);
     let mut results = Vec::new();
     println!(
         "{:<12} {:>8} {:>9} {:>7} {:<10} {:>7}  flags",
@@ -239,18 +235,6 @@ pub fn run(args: EvalArgs) -> i32 {
     0
 }
 
-/// Nearest-rank quantile that keeps infinite values (a clip without an answer has an
-/// unbounded error and must not silently drop out of the statistics).
-fn rank_quantile(values: &[f64], q: f64) -> Option<f64> {
-    if values.is_empty() {
-        return None;
-    }
-    let mut sorted = values.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
-    Some(sorted[rank - 1])
-}
-
 /// Median and 90th-percentile error, counts within 1/2/5 %, split at `split_rpm`.
 pub fn summarise(rows: &[EvalRow], split_rpm: f64) -> String {
     let mut out = String::new();
@@ -305,8 +289,8 @@ pub fn summarise(rows: &[EvalRow], split_rpm: f64) -> String {
             out,
             "| {name} | {} | {} | {} | {} | {} | {} | {unflagged_bad} | {ambiguous} | {failed} | {} |",
             group.len(),
-            finite_or_inf(rank_quantile(&errors, 0.5)),
-            finite_or_inf(rank_quantile(&errors, 0.9)),
+            finite_or_inf(nearest_rank(&errors, 0.5)),
+            finite_or_inf(nearest_rank(&errors, 0.9)),
             within(1.0),
             within(2.0),
             within(5.0),

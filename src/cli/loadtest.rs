@@ -301,6 +301,9 @@ async fn wait_for_jobs(
                 finals.insert(id.clone(), done.to_owned());
             }
         }
+        if finals.len() == ids.len() {
+            break;
+        }
         tokio::time::sleep(DRAIN_POLL_INTERVAL).await;
     }
     for id in ids {
@@ -311,13 +314,9 @@ async fn wait_for_jobs(
     finals
 }
 
+/// Nearest-rank percentile `p` in 0..=100; NaN when there are no samples.
 fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    // Nearest rank.
-    let rank = ((p / 100.0) * sorted.len() as f64).ceil() as usize;
-    sorted[rank.clamp(1, sorted.len()) - 1]
+    crate::engine::stats::nearest_rank(sorted, p / 100.0).unwrap_or(f64::NAN)
 }
 
 fn latency_line(label: &str, samples: &[f64]) -> String {
@@ -378,24 +377,21 @@ fn report(
     );
     let non_503 = rejected - tally.by_status.get(&503).copied().unwrap_or(0);
     let mut problems = Vec::new();
-    if count("lost") + count("unfinished") > 0 {
-        problems.push(format!(
-            "{} accepted jobs lost or unfinished",
-            count("lost") + count("unfinished")
-        ));
-    }
-    if non_503 > 0 {
-        problems.push(format!("{non_503} rejections were not 503"));
-    }
-    if tally.rejected_without_retry_after > 0 {
-        problems.push(format!(
-            "{} 503s without Retry-After",
-            tally.rejected_without_retry_after
-        ));
-    }
-    if tally.transport_errors > 0 {
-        problems.push(format!("{} transport errors", tally.transport_errors));
-    }
+    let mut check = |n: usize, what: &str| {
+        if n > 0 {
+            problems.push(format!("{n} {what}"));
+        }
+    };
+    check(
+        count("lost") + count("unfinished"),
+        "accepted jobs lost or unfinished",
+    );
+    check(non_503, "rejections were not 503");
+    check(
+        tally.rejected_without_retry_after,
+        "503s without Retry-After",
+    );
+    check(tally.transport_errors, "transport errors");
     if problems.is_empty() {
         println!("check: nothing accepted was lost; every rejection was a 503 with Retry-After");
         0

@@ -8,6 +8,10 @@ pub mod eval;
 pub mod loadtest;
 pub mod synth;
 
+/// File extensions (lower case) taken for video files: `bench` picks them out of folders,
+/// `eval` tries them after a ground-truth row's bare name.
+pub(crate) const VIDEO_EXTENSIONS: [&str; 5] = ["mp4", "mov", "mkv", "webm", "avi"];
+
 #[derive(Debug, Parser)]
 #[command(
     name = "spinrate",

@@ -19,6 +19,19 @@ pub fn quantile(values: &[f64], q: f64) -> Option<f64> {
     Some(sorted[lower] + (sorted[upper] - sorted[lower]) * fraction)
 }
 
+/// Nearest-rank quantile `q` in 0..=1 that keeps infinite values (a clip without an answer
+/// has an unbounded error and must not silently drop out of the statistics); `None` when
+/// there are no values.
+pub fn nearest_rank(values: &[f64], q: f64) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
+    Some(sorted[rank - 1])
+}
+
 /// Median absolute deviation scaled to estimate a normal distribution's σ.
 pub fn mad_sigma(values: &[f64]) -> Option<f64> {
     let centre = median(values)?;

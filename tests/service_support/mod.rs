@@ -7,8 +7,27 @@ use std::time::{Duration, Instant};
 
 use reqwest::multipart::{Form, Part};
 use serde_json::Value;
+use spinrate::engine::image::Frame;
+use spinrate::engine::track::LucasKanade;
+use spinrate::engine::{EngineError, Track, Tracker};
 use spinrate::service::{Components, Config, RunningService};
 use spinrate::synth::{SynthSpec, write_clip};
+
+/// The built-in tracker, after a pause: keeps a job running long enough to act on it.
+pub struct SlowTracker {
+    pub delay: Duration,
+}
+
+impl Tracker for SlowTracker {
+    fn name(&self) -> String {
+        "slow-lucas-kanade".into()
+    }
+
+    fn track(&self, frames: &[Frame], queries: &[(f64, f64)]) -> Result<Vec<Track>, EngineError> {
+        std::thread::sleep(self.delay);
+        LucasKanade::default().track(frames, queries)
+    }
+}
 
 /// A synthetic clip of a disc turning at `rpm`, written into `dir`.
 pub fn clip(dir: &Path, name: &str, rpm: f64, frames: usize) -> PathBuf {
@@ -52,6 +71,20 @@ impl TestServer {
 
     pub fn url(&self, path: &str) -> String {
         format!("{}{path}", self.base)
+    }
+
+    /// `GET path`, without extra headers.
+    pub async fn get(&self, path: &str) -> reqwest::Response {
+        self.client.get(self.url(path)).send().await.expect("GET")
+    }
+
+    /// `POST /v1/jobs/{id}/cancel`.
+    pub async fn cancel(&self, id: &str) -> reqwest::Response {
+        self.client
+            .post(self.url(&format!("/v1/jobs/{id}/cancel")))
+            .send()
+            .await
+            .expect("POST cancel")
     }
 
     pub async fn shutdown(mut self) {
@@ -213,4 +246,16 @@ pub async fn list_jobs(client: &reqwest::Client, base: &str, query: &str) -> Val
         .expect("GET jobs");
     assert_eq!(response.status(), 200);
     response.json().await.expect("job list JSON")
+}
+
+/// The Prometheus text of `GET /metrics`.
+pub async fn metrics(client: &reqwest::Client, base: &str) -> String {
+    client
+        .get(format!("{base}/metrics"))
+        .send()
+        .await
+        .expect("GET metrics")
+        .text()
+        .await
+        .expect("metrics text")
 }

@@ -271,11 +271,6 @@ impl ShiftModel {
     }
 }
 
-/// Writes a [`ShiftModel`] to `dir/file` and returns its path.
-pub fn write_shift_model(dir: &Path, file: &str, spec: &ShiftModel) -> PathBuf {
-    build_one(dir, spec.request(file))
-}
-
 /// One of the contract-breaking models: `one-input`, `grey-input`, `three-channel-flow`,
 /// `half-size-flow`.
 pub fn wrong_model_request(variant: &str, height: usize, width: usize) -> ModelRequest {
