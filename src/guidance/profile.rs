@@ -1071,10 +1071,8 @@ pub fn plan(request: &ValidRequest) -> Result<CaptureProfile, Infeasible> {
         }
     }
 
-    let area_fraction = std::f64::consts::PI * radius * radius
-        / (f64::from(request.video.0) * f64::from(request.video.1));
-    if area_fraction < MIN_OBJECT_AREA_FRACTION {
-        warnings.push(object_too_small_warning(area_fraction));
+    if let Some(warning) = object_too_small(radius, request.video.0, request.video.1) {
+        warnings.push(warning);
     }
     if fps < LOW_FRAME_RATE_FPS {
         warnings.push(low_frame_rate_warning(fps));
@@ -1208,7 +1206,18 @@ fn required_blur_reason(request: &ValidRequest, session: Option<&SessionChoice>)
     })
 }
 
-pub(super) fn object_too_small_warning(area_fraction: f64) -> CaptureWarning {
+/// The warning when an object of this radius (px) covers less of a `width`×`height` frame than
+/// the method needs; none for a frame without a size.
+pub(super) fn object_too_small(radius: f64, width: u32, height: u32) -> Option<CaptureWarning> {
+    if width == 0 || height == 0 {
+        return None;
+    }
+    let area_fraction =
+        std::f64::consts::PI * radius * radius / (f64::from(width) * f64::from(height));
+    (area_fraction < MIN_OBJECT_AREA_FRACTION).then(|| object_too_small_warning(area_fraction))
+}
+
+fn object_too_small_warning(area_fraction: f64) -> CaptureWarning {
     CaptureWarning::new(
         WarningCode::ObjectTooSmall,
         format!(

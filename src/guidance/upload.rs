@@ -5,9 +5,9 @@
 use serde::{Deserialize, Serialize};
 
 use super::physics::{aliasing_limit_rpm, max_exposure_for_blur_s, min_clip, rim_blur_px};
-use super::profile::{low_frame_rate_warning, object_too_small_warning};
+use super::profile::{low_frame_rate_warning, object_too_small};
 use super::warning::{CaptureWarning, WarningCode};
-use super::{CLIP_GOAL, DEFAULT_MAX_BLUR_PX, LOW_FRAME_RATE_FPS, MIN_OBJECT_AREA_FRACTION};
+use super::{CLIP_GOAL, DEFAULT_MAX_BLUR_PX, LOW_FRAME_RATE_FPS};
 use crate::engine::RpmRange;
 
 /// Relative disagreement between nominal and measured frame rate worth reporting.
@@ -148,15 +148,10 @@ pub fn assess_upload(meta: &UploadFacts) -> Vec<CaptureWarning> {
         }
     }
 
-    if let Some(radius) = radius
-        && meta.width > 0
-        && meta.height > 0
+    if let Some(warning) =
+        radius.and_then(|radius| object_too_small(radius, meta.width, meta.height))
     {
-        let area_fraction = std::f64::consts::PI * radius * radius
-            / (f64::from(meta.width) * f64::from(meta.height));
-        if area_fraction < MIN_OBJECT_AREA_FRACTION {
-            warnings.push(object_too_small_warning(area_fraction));
-        }
+        warnings.push(warning);
     }
     warnings
 }

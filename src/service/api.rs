@@ -22,7 +22,7 @@ use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetReques
 use tower_http::trace::TraceLayer;
 use uuid::Uuid;
 
-use super::config::Config;
+use super::config::{self, Config};
 use super::error::ApiError;
 use super::files::{DataDir, clip_file_name};
 use super::job::{JobRecord, JobStatus, timestamp_now};
@@ -61,7 +61,7 @@ impl AppState {
         board: Arc<WorkerBoard>,
         metrics: Arc<Metrics>,
     ) -> Self {
-        let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
+        let cores = config::default_workers();
         Self {
             inner: Arc::new(Shared {
                 config,
@@ -223,9 +223,7 @@ pub(super) fn parse_job_id(text: &str) -> Result<Uuid, ApiError> {
 
 fn job_response(status: StatusCode, job: &JobRecord) -> Response {
     let mut response = (status, Json(job.to_json())).into_response();
-    if let Ok(etag) = HeaderValue::from_str(&job.etag()) {
-        response.headers_mut().insert(header::ETAG, etag);
-    }
+    set_etag(response.headers_mut(), &job.etag());
     response
 }
 
@@ -421,7 +419,7 @@ async fn drained(body: Body, max_video: u64, error: ApiError) -> ApiError {
     let started = Instant::now();
     let mut read = 0u64;
     let mut stream = body.into_data_stream();
-    while read <= budget && started.elapsed() < Duration::from_secs(10) {
+    while read <= budget && started.elapsed() < upload::DRAIN_TIME {
         match tokio::time::timeout(Duration::from_secs(5), stream.next()).await {
             Ok(Some(Ok(chunk))) => read += chunk.len() as u64,
             _ => break,
@@ -441,11 +439,7 @@ async fn get_job(
     let job = state.job(id).await?.ok_or(ApiError::JobNotFound)?;
     let etag = job.etag();
     if if_none_match(&headers, &etag) {
-        let mut response = StatusCode::NOT_MODIFIED.into_response();
-        if let Ok(value) = HeaderValue::from_str(&etag) {
-            response.headers_mut().insert(header::ETAG, value);
-        }
-        return Ok(response);
+        return Ok(not_modified(&etag));
     }
     Ok(job_response(StatusCode::OK, &job))
 }
@@ -459,6 +453,20 @@ pub(super) fn if_none_match(headers: &HeaderMap, etag: &str) -> bool {
         .flat_map(|v| v.split(','))
         .map(|tag| tag.trim().trim_start_matches("W/"))
         .any(|tag| tag == "*" || tag == etag)
+}
+
+/// Sets the `ETag` header (left out if the tag is not a valid header value).
+pub(super) fn set_etag(headers: &mut HeaderMap, etag: &str) {
+    if let Ok(value) = HeaderValue::from_str(etag) {
+        headers.insert(header::ETAG, value);
+    }
+}
+
+/// An empty `304 Not Modified` carrying the representation's `ETag`.
+pub(super) fn not_modified(etag: &str) -> Response {
+    let mut response = StatusCode::NOT_MODIFIED.into_response();
+    set_etag(response.headers_mut(), etag);
+    response
 }
 
 // ---------------------------------------------------------------- GET /v1/jobs
@@ -533,9 +541,7 @@ async fn list_jobs(
         Json(json!({"jobs": jobs, "next_cursor": next_cursor})).into_response()
     };
     let headers = response.headers_mut();
-    if let Ok(value) = HeaderValue::from_str(&etag) {
-        headers.insert(header::ETAG, value);
-    }
+    set_etag(headers, &etag);
     headers.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
     Ok(response)
 }

@@ -151,6 +151,6 @@ const DEFAULT_MAX_UPLOAD_BYTES: u64 = 200 * 1024 * 1024;
 const DEFAULT_JOB_TIMEOUT_SECS: f64 = 300.0;
 const DEFAULT_SHUTDOWN_GRACE_SECS: f64 = 30.0;
 
-fn default_workers() -> usize {
+pub(super) fn default_workers() -> usize {
     std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
 }

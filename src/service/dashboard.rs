@@ -8,7 +8,7 @@ use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 
-use super::api::{Endpoint, if_none_match};
+use super::api::{Endpoint, if_none_match, set_etag};
 
 struct Asset {
     body: &'static str,
@@ -85,9 +85,7 @@ fn serve(asset: &'static Asset, request: &HeaderMap) -> Response {
             .into_response()
     };
     let headers = response.headers_mut();
-    if let Ok(value) = HeaderValue::from_str(etag) {
-        headers.insert(header::ETAG, value);
-    }
+    set_etag(headers, etag);
     // Revalidated on every load (a cheap 304), so a new binary's page is seen at once.
     headers.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
     headers.insert(

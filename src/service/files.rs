@@ -29,10 +29,6 @@ impl DataDir {
         Ok(dir)
     }
 
-    pub fn root(&self) -> &Path {
-        &self.root
-    }
-
     pub fn database(&self) -> PathBuf {
         self.root.join("spinrate.db")
     }

@@ -35,10 +35,6 @@ impl JobStatus {
             Self::Canceled => "canceled",
         }
     }
-
-    pub fn is_finished(self) -> bool {
-        matches!(self, Self::Succeeded | Self::Failed | Self::Canceled)
-    }
 }
 
 impl fmt::Display for JobStatus {

@@ -9,7 +9,7 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 
-use super::api::{AppState, Endpoint, if_none_match, parse_job_id};
+use super::api::{AppState, Endpoint, if_none_match, parse_job_id, set_etag};
 use super::error::ApiError;
 use super::job::JobStatus;
 use super::worker::{FinishedJob, JobHook, JobOutcome};
@@ -96,12 +96,15 @@ async fn picture(
         JobStatus::Failed | JobStatus::Canceled => return Err(ApiError::NoDiagnostics(job.status)),
     }
     let path = state.data_dir().job_dir(id).join(file);
-    let unavailable = || ApiError::PictureUnavailable(file);
-    let metadata = match tokio::fs::metadata(&path).await {
-        Ok(metadata) => metadata,
-        Err(error) if error.kind() == std::io::ErrorKind::NotFound => return Err(unavailable()),
-        Err(error) => return Err(ApiError::Internal(format!("reading {file}: {error}"))),
+    // A picture that was never drawn (or has gone) is the client's 404, anything else ours.
+    let read_error = |error: std::io::Error| {
+        if error.kind() == std::io::ErrorKind::NotFound {
+            ApiError::PictureUnavailable(file)
+        } else {
+            ApiError::Internal(format!("reading {file}: {error}"))
+        }
     };
+    let metadata = tokio::fs::metadata(&path).await.map_err(read_error)?;
     let modified = metadata
         .modified()
         .ok()
@@ -111,13 +114,7 @@ async fn picture(
     let mut response = if if_none_match(&headers, &etag) {
         StatusCode::NOT_MODIFIED.into_response()
     } else {
-        let bytes = match tokio::fs::read(&path).await {
-            Ok(bytes) => bytes,
-            Err(error) if error.kind() == std::io::ErrorKind::NotFound => {
-                return Err(unavailable());
-            }
-            Err(error) => return Err(ApiError::Internal(format!("reading {file}: {error}"))),
-        };
+        let bytes = tokio::fs::read(&path).await.map_err(read_error)?;
         let mut response = Body::from(bytes).into_response();
         response
             .headers_mut()
@@ -133,8 +130,6 @@ async fn picture(
         header::X_CONTENT_TYPE_OPTIONS,
         HeaderValue::from_static("nosniff"),
     );
-    if let Ok(value) = HeaderValue::from_str(&etag) {
-        headers.insert(header::ETAG, value);
-    }
+    set_etag(headers, &etag);
     Ok(response)
 }

@@ -20,7 +20,7 @@ pub const MULTIPART_OVERHEAD: u64 = 1024 * 1024;
 /// After the video passes the limit the rest of the body is still read (and dropped) up to
 /// this much, so the client gets the 413 rather than a reset connection.
 pub const DRAIN_ALLOWANCE: u64 = 16 * 1024 * 1024;
-const DRAIN_TIME: Duration = Duration::from_secs(10);
+pub(super) const DRAIN_TIME: Duration = Duration::from_secs(10);
 
 /// A fully received upload.
 pub struct Upload {
