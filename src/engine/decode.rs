@@ -36,7 +36,8 @@
 use std::ffi::c_int;
 use std::io::Read;
 use std::path::Path;
-use std::sync::Once;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Once, mpsc};
 use std::time::Instant;
 
 use ffmpeg::format::stream::Disposition;
@@ -896,30 +897,69 @@ fn decode_pass(
     source
         .decoder
         .skip_loop_filter(ffmpeg::codec::discard::Discard::All);
-    let mut collector = Collector {
-        request,
-        limits,
+    // Decoding is driven from its own thread while this one converts (scales, turns upright,
+    // splits colour) in decoding order: the decoder's own threads keep the cores busy only
+    // part of the time, and converting between packets would stall them. The working frames
+    // are allocated here, on the caller's thread, so their memory goes back where it came
+    // from when the caller drops them.
+    let (sender, receiver) = mpsc::sync_channel::<Decoded>(CONVERSION_QUEUE);
+    let failed = AtomicBool::new(false);
+    let mut clock = Clock {
+        window: request.window,
         timing,
-        rotation: source.rotation,
         tick: f64::from(source.time_base),
         first_ts: None,
         prev_ts: None,
         index: 0,
         times: Vec::new(),
+        broken: None,
+    };
+    let mut converter = Converter {
+        request,
+        limits,
+        rotation: source.rotation,
         plan: None,
         frames: Vec::new(),
         skipped_gray: None,
         pixel_duplicates: 0,
         preview: None,
-        broken: None,
     };
-    let demuxed = drive(&mut source, limits, &mut |decoded| {
-        collector.on_frame(decoded)
-    })?;
-    if let Some(reason) = collector.broken {
+    let (demuxed, conversion) = std::thread::scope(|scope| {
+        let (source, clock, failed) = (&mut source, &mut clock, &failed);
+        let decoder = scope.spawn(move || {
+            drive(source, limits, &mut |decoded| {
+                if failed.load(Ordering::Relaxed) {
+                    return Ok(Flow::Stop);
+                }
+                let Some(decoded) = clock.on_frame(decoded) else {
+                    return Ok(Flow::Stop);
+                };
+                // The converter hangs up only after an error, which it reports itself.
+                Ok(match sender.send(decoded) {
+                    Ok(()) => Flow::Continue,
+                    Err(_) => Flow::Stop,
+                })
+            })
+        });
+        let conversion = receiver
+            .iter()
+            .try_for_each(|decoded| converter.take(decoded));
+        if conversion.is_err() {
+            failed.store(true, Ordering::Relaxed);
+        }
+        drop(receiver);
+        let demuxed = decoder
+            .join()
+            .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+        (demuxed, conversion)
+    });
+    conversion?;
+    let converted = converter.finish();
+    let demuxed = demuxed?;
+    if let Some(reason) = clock.broken {
         return Ok(Pass::TimestampsBroken(reason));
     }
-    let Some(plan) = collector.plan.as_ref() else {
+    let Some(plan) = converted.plan else {
         return Err(no_frame_error());
     };
 
@@ -931,9 +971,7 @@ fn decode_pass(
             } else {
                 None
             };
-            Timeline::Measured(analyse_timeline(
-                times.as_deref().unwrap_or(&collector.times),
-            ))
+            Timeline::Measured(analyse_timeline(times.as_deref().unwrap_or(&clock.times)))
         }
     };
     let (frame_count, available) = if demuxed.stopped_early {
@@ -953,13 +991,13 @@ fn decode_pass(
         plan.source_size.1,
         frame_count,
         &timeline,
-        collector.pixel_duplicates,
+        converted.pixel_duplicates,
     );
-    let Some(preview_rgb) = collector.preview else {
+    let Some(preview_rgb) = converted.preview else {
         let window = request
             .window
             .expect("without a window every frame is returned");
-        let last = collector.times.last().copied().unwrap_or(0.0);
+        let last = clock.times.last().copied().unwrap_or(0.0);
         return Err(EngineError::InvalidOptions(format!(
             "the window {}–{} s holds no frame: the frames decoded span 0–{last:.3} s",
             window.start_s, window.end_s
@@ -967,7 +1005,7 @@ fn decode_pass(
     };
     Ok(Pass::Done(DecodedClip {
         info,
-        frames: collector.frames,
+        frames: converted.frames,
         scale: plan.scale,
         origin: plan.origin,
         preview_rgb,
@@ -975,12 +1013,25 @@ fn decode_pass(
     }))
 }
 
-/// Per-frame work of [`decode`]: timing, window, conversion, duplicate detection.
-struct Collector<'a> {
-    request: &'a DecodeRequest,
-    limits: &'a DecodeLimits,
+/// Decoded frames waiting for conversion: enough to keep the decoder busy while a frame is
+/// converted, few enough to hold little memory.
+const CONVERSION_QUEUE: usize = 4;
+
+/// One decoded picture on its way to the converter, with its time.
+struct Decoded {
+    picture: frame::Video,
+    t_s: f64,
+    /// It shares its predecessor's timestamp (a repeat the timeline already counts).
+    same_time: bool,
+    /// It lies in the requested window and is returned.
+    keep: bool,
+}
+
+/// Per-frame timing of [`decode`], on the thread that feeds the decoder: timestamps, their
+/// sanity, and the window's end.
+struct Clock {
+    window: Option<TimeWindow>,
     timing: Timing,
-    rotation: u32,
     /// Seconds per time-base tick.
     tick: f64,
     first_ts: Option<i64>,
@@ -988,28 +1039,23 @@ struct Collector<'a> {
     index: usize,
     /// Time of every frame decoded before the window end.
     times: Vec<f64>,
-    plan: Option<Plan>,
-    frames: Vec<Frame>,
-    /// Grey plane of the previous frame when it fell before the window (else it is the last
-    /// kept frame's).
-    skipped_gray: Option<Plane>,
-    pixel_duplicates: usize,
-    preview: Option<PreviewImage>,
     broken: Option<String>,
 }
 
-impl Collector<'_> {
-    fn on_frame(&mut self, decoded: &mut frame::Video) -> Result<Flow, EngineError> {
+impl Clock {
+    /// Times the decoder's picture and takes it over; `None` ends decoding (past the window,
+    /// or timestamps that cannot be used).
+    fn on_frame(&mut self, decoded: &mut frame::Video) -> Option<Decoded> {
         let ts = decoded.timestamp();
         let (t, same_time) = match self.timing {
             Timing::Timestamps => {
                 let Some(ts) = ts else {
                     self.broken = Some(format!("frame {} has no timestamp", self.index));
-                    return Ok(Flow::Stop);
+                    return None;
                 };
                 if self.prev_ts.is_some_and(|prev| ts < prev) {
                     self.broken = Some(format!("timestamps go backwards at frame {}", self.index));
-                    return Ok(Flow::Stop);
+                    return None;
                 }
                 let first = *self.first_ts.get_or_insert(ts);
                 ((ts - first) as f64 * self.tick, self.prev_ts == Some(ts))
@@ -1018,14 +1064,56 @@ impl Collector<'_> {
         };
         self.prev_ts = ts;
         self.index += 1;
-        if self.request.window.is_some_and(|window| t > window.end_s) {
-            return Ok(Flow::Stop);
+        if self.window.is_some_and(|window| t > window.end_s) {
+            return None;
         }
         self.times.push(t);
+        Some(Decoded {
+            // The decoder refills an empty frame with its next picture.
+            picture: std::mem::replace(decoded, frame::Video::empty()),
+            t_s: t,
+            same_time,
+            keep: self.window.is_none_or(|window| window.contains(t)),
+        })
+    }
+}
 
+/// Per-frame conversion of [`decode`], on its own thread: working frames and duplicate
+/// detection, in decoding order.
+struct Converter<'a> {
+    request: &'a DecodeRequest,
+    limits: &'a DecodeLimits,
+    rotation: u32,
+    plan: Option<Plan>,
+    frames: Vec<Frame>,
+    /// Grey plane of the previous frame when it fell before the window (else it is the last
+    /// kept frame's).
+    skipped_gray: Option<Plane>,
+    pixel_duplicates: usize,
+    preview: Option<PreviewImage>,
+}
+
+/// What the converter made of a clip.
+struct Converted {
+    /// The plan's geometry (`None` when no frame arrived).
+    plan: Option<PlanGeometry>,
+    frames: Vec<Frame>,
+    pixel_duplicates: usize,
+    preview: Option<PreviewImage>,
+}
+
+/// Where the working frames lie in the source picture.
+struct PlanGeometry {
+    source_size: (u32, u32),
+    scale: f64,
+    origin: (f64, f64),
+}
+
+impl Converter<'_> {
+    fn take(&mut self, mut decoded: Decoded) -> Result<(), EngineError> {
         if self.plan.is_none() {
             self.plan = Some(Plan::new(
-                decoded,
+                &decoded.picture,
                 self.rotation,
                 self.request,
                 self.limits,
@@ -1035,18 +1123,18 @@ impl Collector<'_> {
             .plan
             .as_mut()
             .expect("the plan is made from the first frame");
-        let frame = plan.convert(decoded, t)?;
+        let frame = plan.convert(&mut decoded.picture, decoded.t_s)?;
         let previous_gray = self
             .skipped_gray
             .as_ref()
             .or_else(|| self.frames.last().map(|kept| &kept.gray));
-        if !same_time
+        if !decoded.same_time
             && previous_gray
                 .is_some_and(|prev| mean_abs_diff(prev, &frame.gray) < DUPLICATE_MEAN_ABS_DIFF)
         {
             self.pixel_duplicates += 1;
         }
-        if self.request.window.is_none_or(|window| window.contains(t)) {
+        if decoded.keep {
             if self.preview.is_none() {
                 self.preview = Some(plan.preview());
             }
@@ -1055,7 +1143,20 @@ impl Collector<'_> {
         } else {
             self.skipped_gray = Some(frame.gray);
         }
-        Ok(Flow::Continue)
+        Ok(())
+    }
+
+    fn finish(self) -> Converted {
+        Converted {
+            plan: self.plan.map(|plan| PlanGeometry {
+                source_size: plan.source_size,
+                scale: plan.scale,
+                origin: plan.origin,
+            }),
+            frames: self.frames,
+            pixel_duplicates: self.pixel_duplicates,
+            preview: self.preview,
+        }
     }
 }
 
@@ -1304,19 +1405,34 @@ impl Plan {
             .chunks_exact_mut(width)
             .zip(b_minus_y.chunks_exact_mut(width))
             .zip(r_minus_y.chunks_exact_mut(width));
+        let split = |(r, g, b): (f32, f32, f32)| {
+            let luma = 0.299 * r + 0.587 * g + 0.114 * b;
+            (luma, b - luma, r - luma)
+        };
         for (y, ((gray_row, b_row), r_row)) in rows.enumerate() {
             let (mut offset, step) = self.display_row_walk(y);
-            for ((luma_out, b_out), r_out) in gray_row.iter_mut().zip(b_row).zip(r_row) {
+            let outputs = gray_row.iter_mut().zip(b_row).zip(r_row);
+            if step == 3 {
+                // Upright rows are contiguous: a plain walk the compiler can vectorise.
+                let row = &data[offset as usize..offset as usize + 3 * width];
+                for (((luma_out, b_out), r_out), pixel) in outputs.zip(row.chunks_exact(3)) {
+                    let rgb = (
+                        f32::from(pixel[0]),
+                        f32::from(pixel[1]),
+                        f32::from(pixel[2]),
+                    );
+                    (*luma_out, *b_out, *r_out) = split(rgb);
+                }
+                continue;
+            }
+            for ((luma_out, b_out), r_out) in outputs {
                 let at = offset as usize;
-                let (r, g, b) = (
+                let rgb = (
                     f32::from(data[at]),
                     f32::from(data[at + 1]),
                     f32::from(data[at + 2]),
                 );
-                let luma = 0.299 * r + 0.587 * g + 0.114 * b;
-                *luma_out = luma;
-                *b_out = b - luma;
-                *r_out = r - luma;
+                (*luma_out, *b_out, *r_out) = split(rgb);
                 offset += step;
             }
         }

@@ -44,6 +44,20 @@ impl<'a> CorrelationCache<'a> {
             .or_insert_with(|| correlator.correlate(&spectra[from], &spectra[to]))
     }
 
+    /// Works out the pairs not yet known, spread over the cores.
+    pub fn prefetch(&mut self, pairs: &[(usize, usize)]) {
+        let missing: Vec<(usize, usize)> = pairs
+            .iter()
+            .copied()
+            .filter(|pair| !self.cache.contains_key(pair))
+            .collect();
+        let (correlator, spectra) = (self.correlator, self.spectra);
+        let correlations = super::parallel::map(&missing, |&(from, to)| {
+            correlator.correlate(&spectra[from], &spectra[to])
+        });
+        self.cache.extend(missing.into_iter().zip(correlations));
+    }
+
     /// One frame's correlation with itself over `channels` (not kept: symmetry asks once).
     pub fn self_correlation(&self, frame: usize, channels: Channels) -> Vec<f64> {
         let spectra = &self.spectra[frame];
@@ -178,8 +192,12 @@ pub fn follow(
     let span = times[frames.end - 1] - times[frames.start];
     for lag in lag_schedule(n) {
         let stride = ((n - lag) / PAIRS_PER_LAG).max(1);
-        for s in (frames.start..frames.end - lag).step_by(stride) {
-            let t = s + lag;
+        let lag_pairs: Vec<(usize, usize)> = (frames.start..frames.end - lag)
+            .step_by(stride)
+            .map(|s| (s, s + lag))
+            .collect();
+        cache.prefetch(&lag_pairs);
+        for (s, t) in lag_pairs {
             let dt = times[t] - times[s];
             let predicted = model.rotation_between(times[s], times[t]);
             // Uncertainty of the prediction, with a floor for the peak's own width; never
@@ -227,6 +245,9 @@ pub fn initial_rates(
     let Some(dt) = median(&intervals) else {
         return Vec::new();
     };
+    let consecutive: Vec<(usize, usize)> =
+        (frames.start..frames.end - 1).map(|i| (i, i + 1)).collect();
+    cache.prefetch(&consecutive);
     let mut summed: Option<Vec<f64>> = None;
     let mut count = 0usize;
     for i in frames.start..frames.end - 1 {

@@ -103,6 +103,9 @@ pub struct PolarCorrelator {
     /// Image position of every sample, ring after ring: the grid's geometry is the same for
     /// every frame, so it is worked out once.
     positions: Vec<(f64, f64)>,
+    /// The positions' pixels and bilinear weights, for the clip's frame size (made at the
+    /// first frame: every frame of a clip has the same size).
+    taps: OnceLock<TapTable>,
     forward: Arc<dyn Fft<f32>>,
     inverse_upsampled: Arc<dyn Fft<f32>>,
 }
@@ -114,6 +117,78 @@ struct Tap {
     index: usize,
     fx: f32,
     fy: f32,
+}
+
+/// Half spectra (frequencies 0..=n/2) of real signals, two per complex transform: with
+/// z = a + i·b, A[k] = (Z[k] + conj Z[n−k]) / 2 and B[k] = (Z[k] − conj Z[n−k]) / 2i.
+struct PairTransform<'a> {
+    fft: &'a Arc<dyn Fft<f32>>,
+    buffer: Vec<Complex32>,
+    scratch: Vec<Complex32>,
+}
+
+impl<'a> PairTransform<'a> {
+    fn new(fft: &'a Arc<dyn Fft<f32>>) -> Self {
+        Self {
+            fft,
+            buffer: vec![Complex32::new(0.0, 0.0); fft.len()],
+            scratch: vec![Complex32::new(0.0, 0.0); fft.get_inplace_scratch_len()],
+        }
+    }
+
+    /// The half spectra of `a` and `b` (`b` empty: zeros, and its spectrum is zero).
+    fn half_spectra(&mut self, a: &[f32], b: &[f32]) -> (Vec<Complex32>, Vec<Complex32>) {
+        let n = self.buffer.len();
+        for (j, slot) in self.buffer.iter_mut().enumerate() {
+            *slot = Complex32::new(a[j], b.get(j).copied().unwrap_or(0.0));
+        }
+        self.fft
+            .process_with_scratch(&mut self.buffer, &mut self.scratch);
+        let z = &self.buffer;
+        let mirror = |k: usize| z[(n - k) % n].conj();
+        let spectrum_a = (0..=n / 2).map(|k| (z[k] + mirror(k)) * 0.5).collect();
+        let spectrum_b = (0..=n / 2)
+            .map(|k| (z[k] - mirror(k)) * Complex32::new(0.0, -0.5))
+            .collect();
+        (spectrum_a, spectrum_b)
+    }
+}
+
+/// Every sample's [`Tap`] (`None` off the picture) for one frame size, and how many of each
+/// ring's samples fall on the picture.
+struct TapTable {
+    size: (usize, usize),
+    taps: Vec<Option<Tap>>,
+    valid: Vec<usize>,
+}
+
+impl TapTable {
+    fn new(positions: &[(f64, f64)], angles: usize, width: usize, height: usize) -> Self {
+        let taps: Vec<Option<Tap>> = positions
+            .iter()
+            .map(|&(x, y)| {
+                let fits =
+                    x >= 0.0 && y >= 0.0 && x < (width - 1) as f64 && y < (height - 1) as f64;
+                fits.then(|| {
+                    let (x0, y0) = (x.floor(), y.floor());
+                    Tap {
+                        index: y0 as usize * width + x0 as usize,
+                        fx: (x - x0) as f32,
+                        fy: (y - y0) as f32,
+                    }
+                })
+            })
+            .collect();
+        let valid = taps
+            .chunks(angles)
+            .map(|ring| ring.iter().filter(|tap| tap.is_some()).count())
+            .collect();
+        Self {
+            size: (width, height),
+            taps,
+            valid,
+        }
+    }
 }
 
 /// A peak of a circular correlation.
@@ -148,6 +223,7 @@ impl PolarCorrelator {
         Self {
             grid,
             positions,
+            taps: OnceLock::new(),
             forward: planner.plan_fft_forward(grid.angles),
             inverse_upsampled: planner.plan_fft_inverse(grid.angles * UPSAMPLE),
         }
@@ -162,33 +238,29 @@ impl PolarCorrelator {
         ];
         let (width, height) = (frame.width(), frame.height());
         let n = self.grid.angles;
-        let mut spectra = Vec::with_capacity(3 * self.grid.rings);
-        let mut samples = vec![0.0f32; n];
-        let mut buffer = vec![Complex32::new(0.0, 0.0); n];
-        for (ring, positions) in self.positions.chunks(n).enumerate() {
-            // Sample positions are shared by the three planes.
-            let taps: Vec<Option<Tap>> = positions
-                .iter()
-                .map(|&(x, y)| {
-                    let fits =
-                        x >= 0.0 && y >= 0.0 && x < (width - 1) as f64 && y < (height - 1) as f64;
-                    fits.then(|| {
-                        let (x0, y0) = (x.floor(), y.floor());
-                        Tap {
-                            index: y0 as usize * width + x0 as usize,
-                            fx: (x - x0) as f32,
-                            fy: (y - y0) as f32,
-                        }
-                    })
-                })
-                .collect();
-            let valid = taps.iter().filter(|t| t.is_some()).count();
+        let fresh;
+        let taps = match self
+            .taps
+            .get_or_init(|| TapTable::new(&self.positions, n, width, height))
+        {
+            table if table.size == (width, height) => table,
+            _ => {
+                fresh = TapTable::new(&self.positions, n, width, height);
+                &fresh
+            }
+        };
+        // Every ring and channel, weighted and centred, at index `3·ring + channel`.
+        let mut signals = vec![0.0f32; 3 * self.grid.rings * n];
+        let mut rows = signals.chunks_exact_mut(n);
+        for (ring, ring_taps) in taps.taps.chunks(n).enumerate() {
+            let valid = taps.valid[ring];
             // Outer rings carry more angular information per degree.
             let radius_weight = (ring_radius(&self.grid, ring) / self.grid.radius_px) as f32;
             for &(plane, channel_weight) in &planes {
+                let row = rows.next().expect("one row per ring and channel");
                 let data = &plane.data;
                 let (mut sum, mut sum_sq) = (0.0f64, 0.0f64);
-                for (sample, tap) in samples.iter_mut().zip(&taps) {
+                for (sample, tap) in row.iter_mut().zip(ring_taps) {
                     *sample = match tap {
                         Some(Tap { index, fx, fy }) => {
                             let (i, fx, fy) = (*index, *fx, *fy);
@@ -213,12 +285,26 @@ impl PolarCorrelator {
                     )
                 };
                 let scale = channel_weight * radius_weight / (variance + NOISE_VARIANCE).sqrt();
-                for (slot, v) in buffer.iter_mut().zip(&samples) {
-                    let centred = if v.is_finite() { v - mean } else { 0.0 };
-                    *slot = Complex32::new(centred * scale, 0.0);
+                for v in row.iter_mut() {
+                    *v = if v.is_finite() {
+                        (*v - mean) * scale
+                    } else {
+                        0.0
+                    };
                 }
-                self.forward.process(&mut buffer);
-                spectra.push(buffer[..=n / 2].to_vec());
+            }
+        }
+        let mut transform = PairTransform::new(&self.forward);
+        let mut spectra = Vec::with_capacity(3 * self.grid.rings);
+        let mut rows = signals.chunks_exact(n);
+        while let Some(a) = rows.next() {
+            match rows.next() {
+                Some(b) => {
+                    let (spectrum_a, spectrum_b) = transform.half_spectra(a, b);
+                    spectra.push(spectrum_a);
+                    spectra.push(spectrum_b);
+                }
+                None => spectra.push(transform.half_spectra(a, &[]).0),
             }
         }
         PolarSpectra::new(spectra)
@@ -412,6 +498,42 @@ pub fn symmetry_score(autocorrelation: &[f64], order: u32) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn two_real_signals_share_one_transform() {
+        let n = 16;
+        let fft = FftPlanner::new().plan_fft_forward(n);
+        let a: Vec<f32> = (0..n).map(|j| (j as f32 * 0.7).sin() + 0.3).collect();
+        let b: Vec<f32> = (0..n).map(|j| ((j * j) % 5) as f32 - 2.0).collect();
+        let dft = |signal: &[f32], k: usize| {
+            signal
+                .iter()
+                .enumerate()
+                .map(|(j, &v)| {
+                    let phase = -2.0 * PI * (j * k) as f64 / n as f64;
+                    Complex32::new(
+                        (v as f64 * phase.cos()) as f32,
+                        (v as f64 * phase.sin()) as f32,
+                    )
+                })
+                .sum::<Complex32>()
+        };
+        let mut transform = PairTransform::new(&fft);
+        let (spectrum_a, spectrum_b) = transform.half_spectra(&a, &b);
+        assert_eq!(spectrum_a.len(), n / 2 + 1);
+        for k in 0..=n / 2 {
+            assert!((spectrum_a[k] - dft(&a, k)).norm() < 1e-4, "A[{k}]");
+            assert!((spectrum_b[k] - dft(&b, k)).norm() < 1e-4, "B[{k}]");
+        }
+        let (alone, nothing) = transform.half_spectra(&a, &[]);
+        assert!(
+            alone
+                .iter()
+                .zip(&spectrum_a)
+                .all(|(x, y)| (x - y).norm() < 1e-4)
+        );
+        assert!(nothing.iter().all(|c| c.norm() < 1e-4));
+    }
 
     /// A frame whose luma is a function of (radius, angle) about (cx, cy).
     fn polar_frame(size: usize, centre: (f64, f64), f: impl Fn(f64, f64) -> f64) -> Frame {

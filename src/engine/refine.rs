@@ -26,7 +26,7 @@ const AGREEMENT_GRID: Resolution = Resolution {
 };
 const AGREEMENT_FINE: Resolution = Resolution {
     rings: 12,
-    angles: 256,
+    angles: 128,
 };
 
 /// The temporal spread of the frames covering a whole number of turns (all frames once
