@@ -79,13 +79,24 @@ pub fn repeat_period(
     }
     let stride = starts.len().div_ceil(MAX_STARTS).max(1);
     let starts: Vec<usize> = starts.step_by(stride).collect();
-    let mut curve = vec![0.0];
-    for lag in 1.. {
-        match dissimilarity(frames, &pixels, &starts, lag) {
-            Some(v) => curve.push(v),
-            None => break,
-        }
-    }
+    // Lags are independent: spread them over the cores (odd lags first, then even ones, so
+    // that each core gets short and long lags alike), and keep them in order up to the first
+    // lag with too few partners.
+    let lags: Vec<usize> = (1..frames.len())
+        .step_by(2)
+        .chain((2..frames.len()).step_by(2))
+        .collect();
+    let mut by_lag: Vec<(usize, Option<f64>)> = lags
+        .iter()
+        .copied()
+        .zip(super::parallel::map(&lags, |&lag| {
+            dissimilarity(frames, &pixels, &starts, lag)
+        }))
+        .collect();
+    by_lag.sort_by_key(|&(lag, _)| lag);
+    let curve: Vec<f64> = std::iter::once(0.0)
+        .chain(by_lag.into_iter().map_while(|(_, v)| v))
+        .collect();
     if curve.len() < 5 {
         return None;
     }
