@@ -19,6 +19,8 @@ import sys
 import cv2
 import numpy as np
 
+import clip_frames
+
 
 def turn_degrees(homography: np.ndarray):
     """Turn of a homography conjugate to a rotation, or None when it is not one."""
@@ -34,14 +36,7 @@ def turn_degrees(homography: np.ndarray):
 
 
 def main(path: str, first: int = 3, last: int = 33) -> None:
-    capture = cv2.VideoCapture(path)
-    frames, times = [], []
-    while True:
-        ok, frame = capture.read()
-        if not ok:
-            break
-        times.append(capture.get(cv2.CAP_PROP_POS_MSEC) / 1000.0)
-        frames.append(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY))
+    frames, times = clip_frames.read_frames(path, lambda f: cv2.cvtColor(f, cv2.COLOR_BGR2GRAY))
     orb = cv2.ORB_create(4000)
     features = [orb.detectAndCompute(f, None) for f in frames]
     matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)

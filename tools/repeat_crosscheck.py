@@ -21,17 +21,13 @@ import statistics
 import cv2
 import numpy as np
 
+import clip_frames
+
 
 def read_frames(path):
     """Half-size colour frames as float32 and their timestamps in seconds."""
-    capture = cv2.VideoCapture(path)
-    frames, times = [], []
-    while True:
-        ok, frame = capture.read()
-        if not ok:
-            break
-        times.append(capture.get(cv2.CAP_PROP_POS_MSEC) / 1000.0)
-        frames.append(cv2.resize(frame, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA))
+    frames, times = clip_frames.read_frames(
+        path, lambda f: cv2.resize(f, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA))
     return np.asarray(frames, dtype=np.float32), np.asarray(times)
 
 
