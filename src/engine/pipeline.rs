@@ -261,6 +261,24 @@ impl Engine {
             for (outline, axis) in candidates {
                 attempt(outline, axis, &mut best, &mut polar_ms);
             }
+            // Over whole turns a slightly wrong outline shape costs nothing, but over part of
+            // a turn it bends the measured angle. A near-round outline may be a face-on view
+            // that the object's thickness or shape stretches: when the window holds less than
+            // a turn, judge the circle too.
+            let window_s = times[window.end - 1] - times[window.start];
+            let partial_turn_outline = best.as_ref().and_then(|b| {
+                let rate = b.outcome.hypotheses.first()?.model.omega;
+                let round = b.outline.b > FACE_ON_RATIO * b.outline.a && b.outline.b < b.outline.a;
+                (rate.abs() * window_s < 360.0 && round).then_some((b.outline, b.axis))
+            });
+            if let Some((outline, axis)) = partial_turn_outline {
+                let circle = EllipseParams {
+                    b: outline.a,
+                    theta: 0.0,
+                    ..outline
+                };
+                attempt(circle, axis, &mut best, &mut polar_ms);
+            }
             control.checkpoint(0.75)?;
             // Under perspective the axis does not image at the outline's centre: search it
             // (and polish the outline) by how well frames agree, starting from the best
@@ -793,6 +811,10 @@ fn choose_object_ellipse(
 fn tracks_rate_of(tracks: &Option<TracksOutcome>) -> Option<TrackRate> {
     tracks.as_ref().and_then(|t| t.rate)
 }
+
+/// Outlines rounder than this (a view within ~30° of the axis) are also tried as circles
+/// when the window holds less than a turn.
+const FACE_ON_RATIO: f64 = 0.85;
 
 /// How finely the polar method samples the object: (rings, samples per ring).
 #[derive(Clone, Copy)]
