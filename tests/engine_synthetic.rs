@@ -69,6 +69,16 @@ fn precise_cases() -> Vec<(&'static str, SynthSpec)> {
         ),
         ("30 rpm", base(30.0)),
         (
+            // A fifth of a turn at a mild tilt: the near-round outline must not be taken for
+            // a face-on circle.
+            "8 rpm, 25° view",
+            SynthSpec {
+                view_tilt_deg: 25.0,
+                tilt_axis_deg: 30.0,
+                ..base(8.0)
+            },
+        ),
+        (
             "120 rpm, 45° view",
             SynthSpec {
                 view_tilt_deg: 45.0,
