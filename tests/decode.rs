@@ -807,6 +807,38 @@ fn bad_files_get_stable_error_codes() {
     assert_eq!(code(&index_only), "corrupt_video");
 }
 
+/// Decoding and conversion run on different threads: a picture that changes size halfway
+/// must end in a clear error from the converter, not a decoder left waiting to hand on frames.
+#[test]
+fn a_picture_that_changes_size_mid_clip_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let part = |name: &str, size: &str, offset_s: &str| {
+        let path = dir.path().join(name);
+        run_ffmpeg(&[
+            "-f",
+            "lavfi",
+            "-i",
+            &format!("testsrc=size={size}:rate=30"),
+            "-t",
+            "1",
+            "-c:v",
+            "mpeg2video",
+            "-output_ts_offset",
+            offset_s,
+            path.to_str().unwrap(),
+        ]);
+        std::fs::read(path).unwrap()
+    };
+    // MPEG-TS segments join by plain concatenation.
+    let joined = dir.path().join("resized.ts");
+    let mut bytes = part("first.ts", "160x120", "0");
+    bytes.extend(part("second.ts", "128x96", "1"));
+    std::fs::write(&joined, bytes).unwrap();
+    let error = decode_err(&joined, &DecodeLimits::default(), &DecodeRequest::default());
+    assert_eq!(error.code(), "corrupt_video", "{error}");
+    assert!(error.to_string().contains("160×120"), "{error}");
+}
+
 #[test]
 fn bare_decode_counts_every_frame() {
     let dir = tempfile::tempdir().unwrap();
