@@ -6,7 +6,7 @@ fn main() {
 /// At most two glibc malloc arenas. The engine spreads work over short-lived threads, and
 /// glibc gives each one an arena that keeps what it frees: a long-running service or
 /// benchmark then holds far more memory than one measurement needs (measured on the DGBP
-/// bench: 305 MiB peak with the default, 269 MiB with two; one clip alone needs ~250 MiB).
+/// bench: 305 MiB peak with the default, 262 MiB with two; one clip alone needs ~250 MiB).
 fn limit_malloc_arenas() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {

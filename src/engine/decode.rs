@@ -954,12 +954,11 @@ fn decode_pass(
         (demuxed, conversion)
     });
     conversion?;
-    let converted = converter.finish();
     let demuxed = demuxed?;
     if let Some(reason) = clock.broken {
         return Ok(Pass::TimestampsBroken(reason));
     }
-    let Some(plan) = converted.plan else {
+    let Some(plan) = converter.plan.as_ref() else {
         return Err(no_frame_error());
     };
 
@@ -991,9 +990,9 @@ fn decode_pass(
         plan.source_size.1,
         frame_count,
         &timeline,
-        converted.pixel_duplicates,
+        converter.pixel_duplicates,
     );
-    let Some(preview_rgb) = converted.preview else {
+    let Some(preview_rgb) = converter.preview else {
         let window = request
             .window
             .expect("without a window every frame is returned");
@@ -1005,7 +1004,7 @@ fn decode_pass(
     };
     Ok(Pass::Done(DecodedClip {
         info,
-        frames: converted.frames,
+        frames: converter.frames,
         scale: plan.scale,
         origin: plan.origin,
         preview_rgb,
@@ -1078,7 +1077,7 @@ impl Clock {
     }
 }
 
-/// Per-frame conversion of [`decode`], on its own thread: working frames and duplicate
+/// Per-frame conversion of [`decode`], on the caller's thread: working frames and duplicate
 /// detection, in decoding order.
 struct Converter<'a> {
     request: &'a DecodeRequest,
@@ -1091,22 +1090,6 @@ struct Converter<'a> {
     skipped_gray: Option<Plane>,
     pixel_duplicates: usize,
     preview: Option<PreviewImage>,
-}
-
-/// What the converter made of a clip.
-struct Converted {
-    /// The plan's geometry (`None` when no frame arrived).
-    plan: Option<PlanGeometry>,
-    frames: Vec<Frame>,
-    pixel_duplicates: usize,
-    preview: Option<PreviewImage>,
-}
-
-/// Where the working frames lie in the source picture.
-struct PlanGeometry {
-    source_size: (u32, u32),
-    scale: f64,
-    origin: (f64, f64),
 }
 
 impl Converter<'_> {
@@ -1144,19 +1127,6 @@ impl Converter<'_> {
             self.skipped_gray = Some(frame.gray);
         }
         Ok(())
-    }
-
-    fn finish(self) -> Converted {
-        Converted {
-            plan: self.plan.map(|plan| PlanGeometry {
-                source_size: plan.source_size,
-                scale: plan.scale,
-                origin: plan.origin,
-            }),
-            frames: self.frames,
-            pixel_duplicates: self.pixel_duplicates,
-            preview: self.preview,
-        }
     }
 }
 

@@ -1,5 +1,6 @@
-//! Splitting independent work over the cores: one scoped thread per core, each taking an
-//! even share of the items, results in the items' order.
+//! Splitting independent work over the cores: one scoped thread per core, each taking every
+//! n-th item (so work that grows or shrinks along the items is shared evenly), results in the
+//! items' order.
 
 /// Threads one measurement uses (the service runs several measurements at once, so no more
 /// than a few).
@@ -10,18 +11,33 @@ pub fn threads() -> usize {
         .clamp(1, 8)
 }
 
-/// `f` of every item, in order, the items split over [`threads`].
+/// `f` of every item, in order, the items dealt out over [`threads`] like cards.
 pub fn map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    let chunk = items.len().div_ceil(threads()).max(1);
+    let workers = threads().min(items.len()).max(1);
     std::thread::scope(|scope| {
         let f = &f;
-        let handles: Vec<_> = items
-            .chunks(chunk)
-            .map(|part| scope.spawn(move || part.iter().map(f).collect::<Vec<R>>()))
+        let handles: Vec<_> = (0..workers)
+            .map(|first| {
+                scope.spawn(move || {
+                    items
+                        .iter()
+                        .skip(first)
+                        .step_by(workers)
+                        .map(f)
+                        .collect::<Vec<R>>()
+                })
+            })
             .collect();
-        handles
+        let mut dealt: Vec<_> = handles
             .into_iter()
-            .flat_map(|h| h.join().expect("worker threads do not panic"))
+            .map(|h| h.join().expect("worker threads do not panic").into_iter())
+            .collect();
+        (0..items.len())
+            .map(|i| {
+                dealt[i % workers]
+                    .next()
+                    .expect("every worker returns its share")
+            })
             .collect()
     })
 }

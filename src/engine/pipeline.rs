@@ -267,7 +267,7 @@ impl Engine {
             // a turn, judge the circle too.
             let window_s = times[window.end - 1] - times[window.start];
             let partial_turn_outline = best.as_ref().and_then(|b| {
-                let rate = b.outcome.hypotheses.first()?.model.omega;
+                let rate = b.rough_rate()?;
                 let round = b.outline.b > FACE_ON_RATIO * b.outline.a && b.outline.b < b.outline.a;
                 (rate.abs() * window_s < 360.0 && round).then_some((b.outline, b.axis))
             });
@@ -283,10 +283,9 @@ impl Engine {
             // Under perspective the axis does not image at the outline's centre: search it
             // (and polish the outline) by how well frames agree, starting from the best
             // candidate and its speed (a rough one will do to choose frame pairs).
-            let rough = best.as_ref().and_then(|b| {
-                let rate = b.outcome.hypotheses.first()?.model.omega;
-                Some((b.outline, rate))
-            });
+            let rough = best
+                .as_ref()
+                .and_then(|b| Some((b.outline, b.rough_rate()?)));
             if let Some((outline, rate)) = rough {
                 let search = Instant::now();
                 let concentric = refine_axis(&frames, &outline, rate);
@@ -771,6 +770,14 @@ struct GeometryAttempt {
     map: PlaneMap,
     score: f64,
     outcome: PolarOutcome,
+}
+
+impl GeometryAttempt {
+    /// The best hypothesis's speed, deg/s: rough (judged coarsely) but enough to choose frame
+    /// pairs and count turns.
+    fn rough_rate(&self) -> Option<f64> {
+        self.outcome.hypotheses.first().map(|h| h.model.omega)
+    }
 }
 
 /// The trajectories' common ellipse (centre and shape) at the swept region's radius, when

@@ -209,9 +209,7 @@ impl PolarCorrelator {
             .get_or_init(|| Mutex::new(FftPlanner::new()))
             .lock()
             .unwrap_or_else(|poisoned| poisoned.into_inner());
-        let directions: Vec<(f64, f64)> = (0..grid.angles)
-            .map(|j| (2.0 * PI * j as f64 / grid.angles as f64).sin_cos())
-            .collect();
+        let directions = directions(grid.angles);
         let positions = (0..grid.rings)
             .flat_map(|ring| {
                 let radius = ring_radius(&grid, ring);
@@ -350,6 +348,13 @@ impl PolarCorrelator {
         let norm = (energy_a * energy_b).sqrt().max(1e-12);
         padded.iter().map(|c| c.re as f64 / norm).collect()
     }
+}
+
+/// (sin, cos) of `angles` evenly spaced angles around a turn, from 0.
+pub fn directions(angles: usize) -> Vec<(f64, f64)> {
+    (0..angles)
+        .map(|j| (2.0 * PI * j as f64 / angles as f64).sin_cos())
+        .collect()
 }
 
 /// Radius of ring `ring` in plane pixels: the rings are spaced evenly across `grid.ring`.

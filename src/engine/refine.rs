@@ -12,6 +12,7 @@
 
 use super::image::{Frame, Plane};
 use super::locate::temporal_spread;
+use super::polar::directions;
 use super::rectify::PlaneMap;
 use super::types::EllipseParams;
 
@@ -109,13 +110,6 @@ fn concentricity(
     } else {
         explained / total
     }
-}
-
-/// (sin, cos) of `angles` evenly spaced angles around a turn.
-fn directions(angles: usize) -> Vec<(f64, f64)> {
-    (0..angles)
-        .map(|j| (std::f64::consts::TAU * j as f64 / angles as f64).sin_cos())
-        .collect()
 }
 
 /// The image of the rotation axis that makes the flicker picture most concentric under the

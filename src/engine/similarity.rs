@@ -79,23 +79,15 @@ pub fn repeat_period(
     }
     let stride = starts.len().div_ceil(MAX_STARTS).max(1);
     let starts: Vec<usize> = starts.step_by(stride).collect();
-    // Lags are independent: spread them over the cores (odd lags first, then even ones, so
-    // that each core gets short and long lags alike), and keep them in order up to the first
-    // lag with too few partners.
-    let lags: Vec<usize> = (1..frames.len())
-        .step_by(2)
-        .chain((2..frames.len()).step_by(2))
-        .collect();
-    let mut by_lag: Vec<(usize, Option<f64>)> = lags
-        .iter()
-        .copied()
-        .zip(super::parallel::map(&lags, |&lag| {
-            dissimilarity(frames, &pixels, &starts, lag)
-        }))
-        .collect();
-    by_lag.sort_by_key(|&(lag, _)| lag);
+    // Lags are independent: spread them over the cores, and keep them in order up to the
+    // first lag with too few partners.
+    let lags: Vec<usize> = (1..frames.len()).collect();
     let curve: Vec<f64> = std::iter::once(0.0)
-        .chain(by_lag.into_iter().map_while(|(_, v)| v))
+        .chain(
+            super::parallel::map(&lags, |&lag| dissimilarity(frames, &pixels, &starts, lag))
+                .into_iter()
+                .map_while(|v| v),
+        )
         .collect();
     if curve.len() < 5 {
         return None;
