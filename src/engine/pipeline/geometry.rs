@@ -1,0 +1,191 @@
+//! Which outline and axis image the polar method measures with: candidates from the swept
+//! region, the trajectories and the axis searches, judged by how well the frames agree.
+
+use std::time::Instant;
+
+use super::polar_pass::{JUDGING_DETAIL, MEASURING_DETAIL, PolarOutcome, polar_spectra, run_polar};
+use super::timeline::Timeline;
+use super::tracks::{TracksOutcome, tracks_geometry};
+use super::{FACE_ON_RATIO, Timings, ms};
+use crate::engine::estimate::CorrelationCache;
+use crate::engine::locate::SweptRegion;
+use crate::engine::polar::{PolarCorrelator, PolarSpectra};
+use crate::engine::rectify::PlaneMap;
+use crate::engine::refine::{geometry_by_agreement, refine_axis};
+use crate::engine::types::{EllipseParams, MeasureOptions};
+
+/// The winning geometry with its whole-clip polar spectra (measuring detail).
+pub(super) struct ChosenGeometry {
+    pub outline: EllipseParams,
+    /// Image of the rotation axis, working pixels.
+    pub axis: (f64, f64),
+    pub map: PlaneMap,
+    pub correlator: PolarCorrelator,
+    pub spectra: Vec<PolarSpectra>,
+}
+
+/// One geometry's polar pass.
+struct GeometryAttempt {
+    outline: EllipseParams,
+    axis: (f64, f64),
+    map: PlaneMap,
+    score: f64,
+    outcome: PolarOutcome,
+}
+
+impl GeometryAttempt {
+    /// The best hypothesis's speed, deg/s: rough (judged coarsely) but enough to choose frame
+    /// pairs and count turns.
+    fn rough_rate(&self) -> Option<f64> {
+        self.outcome.hypotheses.first().map(|h| h.model.omega)
+    }
+}
+
+/// Judges candidate geometries on the window's frames and keeps the best.
+struct Judge<'a> {
+    timeline: &'a Timeline,
+    options: &'a MeasureOptions,
+    best: Option<GeometryAttempt>,
+    /// Time spent in the polar passes themselves (counted as the angle stage).
+    polar_ms: f64,
+}
+
+impl Judge<'_> {
+    fn attempt(&mut self, outline: EllipseParams, axis: (f64, f64)) {
+        let judging = Instant::now();
+        let Some(map) = PlaneMap::from_ellipse_and_axis(&outline, axis) else {
+            return;
+        };
+        // Judged on the window's frames (the measurement uses no others) at a coarser
+        // sampling; the winner is measured finely over the whole clip afterwards.
+        let (correlator, spectra) = polar_spectra(
+            map,
+            map.plane_radius(&outline),
+            self.timeline.window_frames(),
+            JUDGING_DETAIL,
+        );
+        let window_diff_times = &self.timeline.diff_times[self.timeline.diff_window.clone()];
+        let started = Instant::now();
+        let outcome = run_polar(
+            &mut CorrelationCache::new(&correlator, &spectra),
+            window_diff_times,
+            0..window_diff_times.len(),
+            self.options,
+        );
+        self.polar_ms += ms(started);
+        let score = outcome.hypotheses.first().map(|h| h.score).unwrap_or(0.0);
+        tracing::debug!(?outline, ?axis, score, ms = ms(judging), "geometry tried");
+        if self.best.as_ref().is_none_or(|b| score > b.score) {
+            self.best = Some(GeometryAttempt {
+                outline,
+                axis,
+                map,
+                score,
+                outcome,
+            });
+        }
+    }
+
+    /// Over whole turns a slightly wrong outline shape costs nothing, but over part of a turn
+    /// it bends the measured angle. A near-round outline may be a face-on view that the
+    /// object's thickness or shape stretches: when the window holds less than a turn, judge
+    /// the circle too.
+    fn try_face_on_circle(&mut self) {
+        let window_s = self.timeline.window_span_s();
+        let partial_turn_outline = self.best.as_ref().and_then(|b| {
+            let rate = b.rough_rate()?;
+            let round = b.outline.b > FACE_ON_RATIO * b.outline.a && b.outline.b < b.outline.a;
+            (rate.abs() * window_s < 360.0 && round).then_some((b.outline, b.axis))
+        });
+        if let Some((outline, axis)) = partial_turn_outline {
+            let circle = EllipseParams {
+                b: outline.a,
+                theta: 0.0,
+                ..outline
+            };
+            self.attempt(circle, axis);
+        }
+    }
+
+    /// Under perspective the axis does not image at the outline's centre: search it (and
+    /// polish the outline) by how well frames agree, starting from the best candidate and its
+    /// speed (a rough one will do to choose frame pairs).
+    fn try_axis_searches(&mut self) {
+        let rough = self
+            .best
+            .as_ref()
+            .and_then(|b| Some((b.outline, b.rough_rate()?)));
+        let Some((outline, rate)) = rough else {
+            return;
+        };
+        let search = Instant::now();
+        let concentric = refine_axis(&self.timeline.frames, &outline, rate);
+        tracing::debug!(ms = ms(search), "axis by concentricity");
+        if let Some(axis) = concentric {
+            self.attempt(outline, axis);
+        }
+        let search = Instant::now();
+        let agreeing = geometry_by_agreement(self.timeline.window_frames(), &outline, rate);
+        tracing::debug!(ms = ms(search), "axis by agreement");
+        if let Some((outline, axis)) = agreeing {
+            self.attempt(outline, axis);
+        }
+    }
+}
+
+/// Candidate geometries: the swept region's (any speed, but a thick or tilted object's
+/// silhouette can be off-centre), the trajectories' common ellipse (exact where points could
+/// be followed), and the flicker picture's most concentric one. The polar match itself
+/// decides: a wrong centre leaves inner rings that do not enclose the axis, and the frames
+/// then agree less. Each candidate is an outline (an imaged circle) and the image of the axis.
+pub(super) fn choose_geometry(
+    timeline: &Timeline,
+    object: Option<EllipseParams>,
+    swept: Option<&SweptRegion>,
+    tracks: Option<&TracksOutcome>,
+    options: &MeasureOptions,
+    timings: &mut Timings,
+) -> Option<ChosenGeometry> {
+    let mut candidates: Vec<(EllipseParams, (f64, f64))> = Vec::new();
+    if let Some(e) = object {
+        candidates.push((e, (e.cx, e.cy)));
+    }
+    if let Some(t) = tracks_geometry(swept, tracks) {
+        candidates.push((t, (t.cx, t.cy)));
+        if let Some(s) = swept {
+            candidates.push((s.ellipse, (t.cx, t.cy)));
+        }
+    }
+    // With many agreeing tracks the object's ellipse is the tracks' own: judge it once.
+    candidates.dedup();
+    let stage = Instant::now();
+    let mut judge = Judge {
+        timeline,
+        options,
+        best: None,
+        polar_ms: 0.0,
+    };
+    for (outline, axis) in candidates {
+        judge.attempt(outline, axis);
+    }
+    judge.try_face_on_circle();
+    judge.try_axis_searches();
+    timings.insert("rectify", ms(stage) - judge.polar_ms);
+    timings.insert("angle", judge.polar_ms);
+    let best = judge.best?;
+    let started = Instant::now();
+    let (correlator, spectra) = polar_spectra(
+        best.map,
+        best.map.plane_radius(&best.outline),
+        &timeline.frames,
+        MEASURING_DETAIL,
+    );
+    timings.add("angle", ms(started));
+    Some(ChosenGeometry {
+        outline: best.outline,
+        axis: best.axis,
+        map: best.map,
+        correlator,
+        spectra,
+    })
+}

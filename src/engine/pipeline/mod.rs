@@ -1,0 +1,376 @@
+//! Strings the stages together for one clip: decode → locate/track → fit → rectify →
+//! angle (tracks and polar correlation) → estimate, and fuses the methods' answers.
+//!
+//! Each step lives in its own file and returns plain data: [`timeline`] (frames and times),
+//! [`tracks`] (the thesis's method), [`geometry`] (which outline and axis to measure with),
+//! [`polar_pass`] (the image-correlation method), [`methods`] (each method's figure),
+//! [`decision`] (fusion and candidates), [`answer`], [`series`] (the whole-clip angle
+//! series and speed profile), [`crosscheck`] (the picture's repeat), [`flags`] and
+//! [`diagnostics`].
+
+mod answer;
+mod crosscheck;
+mod decision;
+mod diagnostics;
+mod flags;
+mod geometry;
+mod methods;
+mod polar_pass;
+mod series;
+mod timeline;
+mod tracks;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use super::decode::{self, DecodeRequest, DecodedClip};
+use super::error::EngineError;
+use super::estimate::{CorrelationCache, solve_angles, window_rate};
+use super::homography::{PlaneRotation, plane_rotation};
+use super::locate::{SweptRegion, swept_region};
+use super::rectify::Rectification;
+use super::track::Tracker;
+use super::types::{EllipseParams, Flag, MeasureOptions, Measurement, Method, Status};
+use geometry::{ChosenGeometry, choose_geometry};
+use polar_pass::{PolarOutcome, run_polar};
+use timeline::Timeline;
+use tracks::{TracksOutcome, choose_object_ellipse, run_tracks};
+
+/// Lets a caller watch and stop a running measurement.
+pub struct JobControl<'a> {
+    /// Called with the fraction done, 0.0..=1.0.
+    pub progress: &'a (dyn Fn(f32) + Sync),
+    /// Checked between stages; set it to stop with [`EngineError::Canceled`].
+    pub cancel: &'a AtomicBool,
+}
+
+impl JobControl<'_> {
+    fn checkpoint(&self, fraction: f32) -> Result<(), EngineError> {
+        if self.cancel.load(Ordering::Relaxed) {
+            return Err(EngineError::Canceled);
+        }
+        (self.progress)(fraction);
+        Ok(())
+    }
+}
+
+/// Longer side of the working picture, pixels. Rotation is measured from angles, so a few
+/// hundred pixels across the object keep sub-0.1° precision while the maths stays fast.
+pub const WORKING_SIDE: usize = 320;
+/// The polar ring, as fractions of the object's radius. The innermost part is left out: a
+/// hub or bearing cap there often does not turn with the object.
+const POLAR_RING: (f64, f64) = (0.5, 0.95);
+/// Fewest frames in the measurement window.
+pub const MIN_FRAMES: usize = 6;
+/// Query points the tracker follows at most (the grid spacing γ is chosen to fit).
+const MAX_TRACK_POINTS: usize = 400;
+/// The thesis's ψ for filtering per-step angles.
+const PSI: f64 = 0.925;
+/// Symmetry scores above this mean the object looks the same after 1/k turn.
+const SYMMETRY_THRESHOLD: f64 = 0.75;
+/// Relative slack when the repeat period is checked against the polar angles.
+const REPEAT_TOLERANCE: f64 = 0.025;
+/// Two hypotheses closer than this in mean correlation cannot be told apart.
+const AMBIGUITY_MARGIN: f64 = 0.04;
+/// Outlines rounder than this (a view within ~30° of the axis) are also tried as circles
+/// when the window holds less than a turn.
+const FACE_ON_RATIO: f64 = 0.85;
+
+/// A measurement engine with its tracker. Cheap to share between threads.
+pub struct Engine {
+    tracker: Box<dyn Tracker>,
+}
+
+/// Milliseconds per stage, as reported in `timings_ms`.
+#[derive(Default)]
+struct Timings(BTreeMap<String, f64>);
+
+impl Timings {
+    fn insert(&mut self, stage: &str, ms: f64) {
+        self.0.insert(stage.to_string(), ms);
+    }
+
+    fn add(&mut self, stage: &str, ms: f64) {
+        *self.0.entry(stage.to_string()).or_default() += ms;
+    }
+
+    /// Runs `work`, adding its time to `stage`.
+    fn time<T>(&mut self, stage: &str, work: impl FnOnce() -> T) -> T {
+        let started = Instant::now();
+        let out = work();
+        self.add(stage, ms(started));
+        out
+    }
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
+
+/// What the stages before the estimate found.
+struct Stages {
+    timeline: Timeline,
+    swept: Option<SweptRegion>,
+    tracks: Option<TracksOutcome>,
+    plane: Option<PlaneRotation>,
+    /// The object's outline (the chosen geometry's, when the polar method ran).
+    object: Option<EllipseParams>,
+    geometry: Option<ChosenGeometry>,
+}
+
+impl Engine {
+    pub fn new(tracker: Box<dyn Tracker>) -> Self {
+        Self { tracker }
+    }
+
+    pub fn tracker_name(&self) -> String {
+        self.tracker.name()
+    }
+
+    /// Measures one clip file.
+    pub fn measure(
+        &self,
+        path: &Path,
+        options: &MeasureOptions,
+        control: &JobControl<'_>,
+    ) -> Result<Measurement, EngineError> {
+        control.checkpoint(0.0)?;
+        let started = Instant::now();
+        let clip = decode::decode(
+            path,
+            &options.limits,
+            &DecodeRequest {
+                window: None,
+                roi: options.roi,
+                max_working_side: WORKING_SIDE,
+                fps_hint: options.fps_hint,
+            },
+        )?;
+        let decode_ms = ms(started);
+        let mut measurement = self.measure_decoded(clip, options, control)?;
+        measurement.timings_ms.insert("decode".into(), decode_ms);
+        let total: f64 = measurement.timings_ms.values().sum();
+        measurement.timings_ms.insert("total".into(), total);
+        Ok(measurement)
+    }
+
+    /// Measures frames that are already decoded (the stages after `decode`).
+    pub fn measure_decoded(
+        &self,
+        mut clip: DecodedClip,
+        options: &MeasureOptions,
+        control: &JobControl<'_>,
+    ) -> Result<Measurement, EngineError> {
+        let mut timings = Timings::default();
+        let mut flags = Vec::new();
+        let timeline = Timeline::new(&mut clip, options, &mut flags)?;
+        control.checkpoint(0.3)?;
+        // Where is the object? The swept region works at any speed.
+        let swept = timings.time("locate", || swept_region(&timeline.frames));
+        control.checkpoint(0.4)?;
+        let tracks = if options.method != Method::Polar {
+            let frames = timeline.window_frames();
+            let run = || run_tracks(&*self.tracker, frames, swept.as_ref());
+            Some(timings.time("track", run)?)
+        } else {
+            None
+        };
+        // The same tracks' plane motion: no ellipse or centre needed.
+        let plane = tracks.as_ref().and_then(|t| {
+            timings.time("homography", || {
+                plane_rotation(&t.tracks, timeline.window_times())
+            })
+        });
+        control.checkpoint(0.6)?;
+        let mut object = timings.time("fit", || {
+            choose_object_ellipse(swept.as_ref(), tracks.as_ref())
+        });
+        let geometry = if options.method != Method::Tracks {
+            choose_geometry(
+                &timeline,
+                object,
+                swept.as_ref(),
+                tracks.as_ref(),
+                options,
+                &mut timings,
+            )
+        } else {
+            None
+        };
+        if let Some(g) = &geometry {
+            object = Some(g.outline);
+        }
+        control.checkpoint(0.75)?;
+        let stages = Stages {
+            timeline,
+            swept,
+            tracks,
+            plane,
+            object,
+            geometry,
+        };
+        let measurement = self.estimate(&clip, stages, options, timings, flags, control)?;
+        Ok(measurement)
+    }
+
+    /// The estimate stage: the measurement on the chosen geometry's whole-clip spectra, each
+    /// method's figure, the fused answer, its cross-checks, flags and diagnostics.
+    fn estimate(
+        &self,
+        clip: &DecodedClip,
+        stages: Stages,
+        options: &MeasureOptions,
+        mut timings: Timings,
+        mut flags: Vec<Flag>,
+        control: &JobControl<'_>,
+    ) -> Result<Measurement, EngineError> {
+        let Stages {
+            timeline,
+            swept,
+            tracks,
+            plane,
+            object,
+            geometry,
+        } = stages;
+        // Its correlations are kept for the angle series below, which asks for many of the
+        // same pairs.
+        let mut cache = geometry
+            .as_ref()
+            .map(|g| CorrelationCache::new(&g.correlator, &g.spectra));
+        let polar: Option<PolarOutcome> = cache.as_mut().map(|cache| {
+            timings.time("angle", || {
+                let window = timeline.diff_window.clone();
+                run_polar(cache, &timeline.diff_times, window, options)
+            })
+        });
+        control.checkpoint(0.9)?;
+
+        let stage = Instant::now();
+        let tracks_rate = tracks.as_ref().and_then(|t| t.rate);
+        let decision = polar
+            .as_ref()
+            .map(|p| decision::decide(p, tracks_rate, options, timeline.frame_interval));
+        let polar_window_rate = decision.as_ref().and_then(|d| {
+            let h = d.chosen.as_ref()?;
+            let window = timeline.diff_window.clone();
+            let angles = solve_angles(&h.pairs, &timeline.diff_times, window.clone(), &h.model);
+            window_rate(&timeline.diff_times[window], &angles)
+        });
+        let period = methods::self_similarity(&timeline, object);
+        let fold_deg = polar.as_ref().map(|p| p.fold_deg).unwrap_or(360.0);
+        let ran_tracks = tracks.is_some();
+        let method_estimates = vec![
+            methods::tracks_estimate(
+                ran_tracks,
+                tracks.as_ref().map_or(0, |t| t.kept),
+                tracks_rate,
+            ),
+            methods::homography_estimate(ran_tracks, plane.as_ref()),
+            methods::polar_estimate(
+                options.method != Method::Tracks,
+                polar.is_some(),
+                polar_window_rate,
+            ),
+            methods::self_similarity_estimate(period.as_ref(), fold_deg),
+        ];
+
+        let mut answer = answer::answer(
+            options.method,
+            decision.as_ref(),
+            polar_window_rate,
+            tracks_rate,
+        );
+        let mut notes = std::mem::take(&mut answer.notes);
+        if let Some(d) = &decision {
+            flags.extend(d.flags.iter().copied());
+            notes.extend(d.notes.iter().cloned());
+        }
+
+        // Angle series, profile and speed change from the chosen speed over the whole clip.
+        let mut series = series::AngleSeries::default();
+        if let (Some(rate), Some(cache)) = (answer.rate_deg_s, cache.as_mut())
+            && options.method != Method::Tracks
+        {
+            series = series::angle_series(cache, &timeline, rate, fold_deg);
+        } else if let Some(r) = tracks_rate {
+            series.fit = Some((0.0, r.rate_deg_s));
+        }
+        if let (Some(change), Some(value)) = (series.rpm_change_per_s, answer.rpm)
+            && (change * timeline.window_span_s()).abs() > 0.02 * value
+        {
+            flags.push(Flag::SpeedChanging);
+        }
+
+        let symmetry = polar.as_ref().map(|p| p.symmetry_gray).unwrap_or(1);
+        if let (Some(value), Some(repeat), Status::Ok) = (answer.rpm, &period, answer.status)
+            && let Some(unexplained) =
+                crosscheck::check_repeat(value, repeat, &series.points, symmetry)
+        {
+            flags.push(Flag::MethodsDisagree);
+            notes.push(unexplained.note);
+            answer.status = Status::Ambiguous;
+            answer.candidates.push(unexplained.candidate);
+        }
+
+        let view_angle_deg = geometry
+            .as_ref()
+            .map(|g| g.map.view_angle_deg())
+            .or_else(|| object.map(|e| Rectification::from_ellipse(&e).view_angle_deg()));
+        flags.extend(flags::quality_flags(&flags::Evidence {
+            view_angle_deg,
+            tracks_kept: tracks.as_ref().map(|t| t.kept),
+            swept: swept.as_ref(),
+            polar_lag1_score: polar.as_ref().map(|p| p.lag1_score),
+            tracks_rate: tracks_rate.map(|r| r.rate_deg_s),
+            homography_rate: plane.as_ref().map(|p| p.rate_deg_s),
+            polar_rate: polar_window_rate.map(|(r, _)| r),
+            rpm: answer.rpm,
+            rpm_uncertainty: answer.rpm_uncertainty,
+        }));
+        if options.expected_rpm.is_some() && answer.status == Status::Failed && polar.is_some() {
+            flags.push(Flag::HintExcludesAll);
+        }
+        if answer.status == Status::Failed || answer.rpm.is_none() {
+            answer.status = Status::Failed;
+            answer.rpm = None;
+            answer.rpm_uncertainty = None;
+            answer.candidates.clear();
+        }
+        flags.sort();
+        flags.dedup();
+        timings.insert("estimate", ms(stage));
+
+        let diagnostics = diagnostics::diagnostics(
+            clip,
+            diagnostics::Shown {
+                tracker: self.tracker.name(),
+                analysed_frames: timeline.window.len(),
+                object,
+                geometry: geometry.as_ref(),
+                tracks: tracks.as_ref(),
+                angle_series: series.points,
+                angle_fit: series.fit,
+                symmetry_order: symmetry,
+                self_similarity_period_s: period.as_ref().map(|p| p.seconds),
+                view_angle_deg,
+                notes,
+            },
+            options.window,
+        );
+        Ok(Measurement {
+            rpm: answer.rpm,
+            rpm_uncertainty: answer.rpm_uncertainty,
+            status: answer.status,
+            candidates: answer.candidates,
+            methods: method_estimates,
+            profile: series.profile,
+            rpm_change_per_s: series.rpm_change_per_s,
+            flags,
+            timings_ms: timings.0,
+            clip: clip.info.clone(),
+            diagnostics,
+        })
+    }
+}

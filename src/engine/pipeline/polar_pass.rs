@@ -1,0 +1,138 @@
+//! One pass of the image-correlation method over a geometry: the rectified object's polar
+//! spectra, its symmetry, and the speed hypotheses followed through every lag.
+
+use std::ops::Range;
+
+use super::{POLAR_RING, SYMMETRY_THRESHOLD};
+use crate::engine::estimate::{CorrelationCache, Hypothesis, follow, initial_rates};
+use crate::engine::image::Frame;
+use crate::engine::polar::{
+    self, Channels, PolarCorrelator, PolarGrid, PolarSpectra, difference_spectra, symmetry_score,
+};
+use crate::engine::rectify::PlaneMap;
+use crate::engine::stats::median;
+use crate::engine::types::MeasureOptions;
+
+/// What the polar method found.
+pub(super) struct PolarOutcome {
+    /// Best first.
+    pub hypotheses: Vec<Hypothesis>,
+    /// The period, degrees, within which turns cannot be told apart (360 / symmetry order).
+    pub fold_deg: f64,
+    pub symmetry_gray: u32,
+    pub symmetry_full: u32,
+    /// Median best correlation of consecutive frames: how well the texture can be followed.
+    pub lag1_score: f64,
+}
+
+/// How finely the polar method samples the object: (rings, samples per ring).
+#[derive(Clone, Copy)]
+pub(super) struct PolarDetail(pub usize, pub usize);
+
+/// Enough to tell a good geometry from a poor one (a quarter of the work).
+pub(super) const JUDGING_DETAIL: PolarDetail = PolarDetail(16, 256);
+/// The measurement itself.
+pub(super) const MEASURING_DETAIL: PolarDetail = PolarDetail(32, 512);
+
+/// Rectifies every frame through `map` into polar spectra and returns the differences of
+/// consecutive frames (see [`difference_spectra`]); difference `i` stands at the midpoint of
+/// frames `i` and `i + 1`.
+pub(super) fn polar_spectra(
+    map: PlaneMap,
+    radius_px: f64,
+    frames: &[Frame],
+    PolarDetail(rings, angles): PolarDetail,
+) -> (PolarCorrelator, Vec<PolarSpectra>) {
+    let correlator = PolarCorrelator::new(PolarGrid {
+        map,
+        radius_px,
+        ring: POLAR_RING,
+        rings,
+        angles,
+    });
+    let spectra = difference_spectra(&correlator, frames);
+    (correlator, spectra)
+}
+
+/// The largest k (2..=8) whose k-fold symmetry score passes, else 1.
+fn symmetry_order(autocorrelation: &[f64]) -> u32 {
+    (2..=8)
+        .rev()
+        .find(|&k| symmetry_score(autocorrelation, k) > SYMMETRY_THRESHOLD)
+        .unwrap_or(1)
+}
+
+/// Symmetry, then the speed hypotheses over `window` (indices into `times`, the differences'
+/// times), best first.
+pub(super) fn run_polar(
+    cache: &mut CorrelationCache<'_>,
+    times: &[f64],
+    window: Range<usize>,
+    options: &MeasureOptions,
+) -> PolarOutcome {
+    // Symmetry from a few frames' autocorrelations.
+    let sample: Vec<usize> = window.clone().step_by((window.len() / 6).max(1)).collect();
+    let mean_auto = |channels: Channels| {
+        let mut sum: Option<Vec<f64>> = None;
+        for &i in &sample {
+            let auto = cache.self_correlation(i, channels);
+            match sum.as_mut() {
+                None => sum = Some(auto),
+                Some(s) => s.iter_mut().zip(auto).for_each(|(a, b)| *a += b),
+            }
+        }
+        sum.unwrap_or_default()
+    };
+    let symmetry_gray = symmetry_order(&mean_auto(Channels::Luma));
+    let symmetry_full = symmetry_order(&mean_auto(Channels::All));
+    let fold_order = options.blade_count.unwrap_or(symmetry_gray).max(1);
+    let fold_deg = 360.0 / fold_order as f64;
+
+    let starts = initial_rates(cache, times, window.clone(), fold_deg);
+    let lag1: Vec<f64> = (window.start..window.end - 1)
+        .map(|i| {
+            polar::peaks(cache.get(i, i + 1), 1, 1.0)
+                .first()
+                .map(|p| p.score)
+                .unwrap_or(0.0)
+        })
+        .collect();
+    let lag1_score = median(&lag1).unwrap_or(0.0);
+    let mut hypotheses: Vec<Hypothesis> = Vec::new();
+    for (rate, _) in starts {
+        if let Some(h) = follow(cache, times, window.clone(), rate, fold_deg) {
+            // Different starts often converge on one speed: keep the best of each.
+            let duplicate = hypotheses.iter_mut().find(|o| {
+                (o.model.omega - h.model.omega).abs() <= 0.01 * h.model.omega.abs().max(1.0)
+            });
+            match duplicate {
+                Some(existing) if existing.score >= h.score => {}
+                Some(existing) => *existing = h,
+                None => hypotheses.push(h),
+            }
+        }
+    }
+    hypotheses.sort_by(|a, b| b.score.total_cmp(&a.score));
+    for h in &hypotheses {
+        tracing::debug!(
+            rpm = h.model.omega / 6.0,
+            score = h.score,
+            pairs = h.pairs.len(),
+            "polar hypothesis"
+        );
+    }
+    tracing::debug!(
+        symmetry_gray,
+        symmetry_full,
+        fold_deg,
+        lag1_score,
+        "polar symmetry"
+    );
+    PolarOutcome {
+        hypotheses,
+        fold_deg,
+        symmetry_gray,
+        symmetry_full,
+        lag1_score,
+    }
+}

@@ -1,0 +1,77 @@
+//! The chosen speed followed over the whole clip: the angle series, the window's fitted line,
+//! the speed profile and the speed change.
+
+use super::timeline::Timeline;
+use crate::engine::estimate::{CorrelationCache, follow, solve_angles, speed_profile, window_rate};
+use crate::engine::types::ProfilePoint;
+
+/// What the whole-clip angle series gives.
+#[derive(Default)]
+pub(super) struct AngleSeries {
+    /// (time s, angle deg) at each frame difference.
+    pub points: Vec<(f64, f64)>,
+    /// The window's fitted line: (angle at t = 0, deg/s).
+    pub fit: Option<(f64, f64)>,
+    pub profile: Vec<ProfilePoint>,
+    /// RPM per second, signed so that negative is slowing down.
+    pub rpm_change_per_s: Option<f64>,
+}
+
+/// Follows `rate_deg_s` through every frame difference of the clip.
+pub(super) fn angle_series(
+    cache: &mut CorrelationCache<'_>,
+    timeline: &Timeline,
+    rate_deg_s: f64,
+    fold_deg: f64,
+) -> AngleSeries {
+    let times = &timeline.diff_times;
+    let all = 0..times.len();
+    let Some(whole) = follow(cache, times, all.clone(), rate_deg_s, fold_deg) else {
+        return AngleSeries::default();
+    };
+    let angles = solve_angles(&whole.pairs, times, all, &whole.model);
+    let window_times = &times[timeline.diff_window.clone()];
+    let window_angles = &angles[timeline.diff_window.clone()];
+    let fit = window_rate(window_times, window_angles).map(|(slope, _)| {
+        let t_mid = window_times.iter().sum::<f64>() / window_times.len() as f64;
+        let a_mid = window_angles.iter().sum::<f64>() / window_angles.len() as f64;
+        (a_mid - slope * t_mid, slope)
+    });
+    let width = (0.4f64).max(7.0 * timeline.frame_interval);
+    AngleSeries {
+        points: times.iter().copied().zip(angles.iter().copied()).collect(),
+        fit,
+        profile: speed_profile(times, &angles, width),
+        rpm_change_per_s: Some(whole.model.alpha * whole.model.omega.signum() / 6.0),
+    }
+}
+
+/// Linear interpolation in a time series; `None` outside it.
+pub(super) fn interpolate(series: &[(f64, f64)], t: f64) -> Option<f64> {
+    let after = series.partition_point(|(ts, _)| *ts < t);
+    if after == 0 || after >= series.len() {
+        return series
+            .iter()
+            .find(|(ts, _)| (ts - t).abs() < 1e-9)
+            .map(|(_, v)| *v);
+    }
+    let (t0, v0) = series[after - 1];
+    let (t1, v1) = series[after];
+    Some(v0 + (v1 - v0) * (t - t0) / (t1 - t0).max(1e-12))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn interpolates_inside_a_series_only() {
+        let series = [(0.0, 0.0), (0.5, 90.0), (1.0, 150.0)];
+        assert_eq!(interpolate(&series, 0.25), Some(45.0));
+        assert_eq!(interpolate(&series, 0.75), Some(120.0));
+        assert_eq!(interpolate(&series, 0.0), Some(0.0));
+        assert_eq!(interpolate(&series, 1.0), Some(150.0));
+        assert_eq!(interpolate(&series, 1.2), None);
+        assert_eq!(interpolate(&series, -0.1), None);
+    }
+}

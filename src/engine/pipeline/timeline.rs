@@ -1,0 +1,127 @@
+//! The clip's frames and times as the later stages see them: repeated frames dropped, the
+//! measurement window located, and the frame differences' own times.
+
+use std::ops::Range;
+
+use super::MIN_FRAMES;
+use crate::engine::decode::DecodedClip;
+use crate::engine::error::EngineError;
+use crate::engine::image::Frame;
+use crate::engine::stats::median;
+use crate::engine::types::{Flag, MeasureOptions};
+
+/// Frames with their times, the window's indices and the consecutive differences' times.
+pub(super) struct Timeline {
+    pub frames: Vec<Frame>,
+    pub times: Vec<f64>,
+    /// Indices of the frames in the measurement window.
+    pub window: Range<usize>,
+    /// Difference `i` of frames `i` and `i + 1` stands at their midpoint.
+    pub diff_times: Vec<f64>,
+    /// The differences between the window's frames.
+    pub diff_window: Range<usize>,
+    /// Median time between frames, seconds.
+    pub frame_interval: f64,
+}
+
+impl Timeline {
+    /// Takes the decoded frames out of `clip`; flags dropped and repeated frames.
+    pub fn new(
+        clip: &mut DecodedClip,
+        options: &MeasureOptions,
+        flags: &mut Vec<Flag>,
+    ) -> Result<Self, EngineError> {
+        let frames = drop_repeated_frames(std::mem::take(&mut clip.frames));
+        if frames.len() < clip.info.frame_count || clip.info.duplicated_frames > 0 {
+            flags.push(Flag::DuplicatedFrames);
+        }
+        if clip.info.dropped_frames > 0 {
+            flags.push(Flag::DroppedFrames);
+        }
+        let times: Vec<f64> = frames.iter().map(|f| f.t_s).collect();
+        let window = window_range(&times, options);
+        if window.len() < MIN_FRAMES {
+            return Err(EngineError::TooFewFrames {
+                found: window.len(),
+                needed: MIN_FRAMES,
+            });
+        }
+        let frame_interval = median(&times.windows(2).map(|w| w[1] - w[0]).collect::<Vec<_>>())
+            .unwrap_or(1.0 / 30.0);
+        let diff_times = times.windows(2).map(|w| 0.5 * (w[0] + w[1])).collect();
+        let diff_window = window.start..window.end - 1;
+        Ok(Self {
+            frames,
+            times,
+            window,
+            diff_times,
+            diff_window,
+            frame_interval,
+        })
+    }
+
+    pub fn window_frames(&self) -> &[Frame] {
+        &self.frames[self.window.clone()]
+    }
+
+    pub fn window_times(&self) -> &[f64] {
+        &self.times[self.window.clone()]
+    }
+
+    /// Seconds from the window's first frame to its last.
+    pub fn window_span_s(&self) -> f64 {
+        self.times[self.window.end - 1] - self.times[self.window.start]
+    }
+}
+
+/// A phone sometimes repeats a frame: it shows an earlier moment under a later timestamp,
+/// which would read as a stall. Pixel-identical successors are dropped.
+fn drop_repeated_frames(frames: Vec<Frame>) -> Vec<Frame> {
+    let mean_difference = |a: &Frame, b: &Frame| {
+        a.gray
+            .data
+            .iter()
+            .zip(&b.gray.data)
+            .map(|(x, y)| (x - y).abs())
+            .sum::<f32>()
+            / a.gray.data.len().max(1) as f32
+    };
+    let mut keep = vec![true; frames.len()];
+    let mut last_kept = 0;
+    for i in 1..frames.len() {
+        if mean_difference(&frames[last_kept], &frames[i]) < 0.05 {
+            keep[i] = false;
+        } else {
+            last_kept = i;
+        }
+    }
+    // A scene where most frames repeat is a still picture, not a phone's hiccup: measure it
+    // as it is, and let the estimate say it does not turn.
+    if keep.iter().filter(|k| **k).count() * 2 < frames.len() {
+        return frames;
+    }
+    frames
+        .into_iter()
+        .zip(keep)
+        .filter_map(|(frame, keep)| keep.then_some(frame))
+        .collect()
+}
+
+/// Indices of the frames inside the requested window (all frames without one).
+fn window_range(times: &[f64], options: &MeasureOptions) -> Range<usize> {
+    match options.window {
+        None => 0..times.len(),
+        Some(w) => {
+            let start = times
+                .iter()
+                .position(|t| *t >= w.start_s - 1e-6)
+                .unwrap_or(times.len());
+            let end = times
+                .iter()
+                .rposition(|t| *t <= w.end_s + 1e-6)
+                .map(|i| i + 1)
+                .unwrap_or(0);
+            start..end.max(start)
+        }
+    }
+}
