@@ -886,7 +886,20 @@ components:
           description: ok — one speed explains the clip; ambiguous — see candidates; failed — see flags.
         candidates:
           type: array
+          description: >-
+            Every speed that gives the same frames (the whole alias ladder of a symmetric or
+            fast object, up to 1.5 turns per frame or 3000 RPM, whichever is more, or the
+            expected range's top), the answer's first, then by physical plausibility: what
+            the motion blur allows, then the slowest.
           items: {$ref: '#/components/schemas/Candidate'}
+        decided_by:
+          type: [string, 'null']
+          enum: [frames, expected_rpm, blade_count, motion_blur, null]
+          description: >-
+            What settled an ok answer among the speeds that give the same frames: the frames
+            alone (a step well inside the sampling limit), the expected_rpm hint (one
+            candidate in range), the blade_count hint, or the motion blur within a frame
+            measured against the metadata's exposure_ns. Absent unless status is ok.
         methods:
           type: array
           items: {$ref: '#/components/schemas/MethodEstimate'}

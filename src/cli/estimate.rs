@@ -5,7 +5,8 @@ use std::sync::atomic::AtomicBool;
 
 use crate::engine::onnx_flow::{TrackerChoice, build_tracker};
 use crate::engine::{
-    Engine, JobControl, MeasureOptions, Measurement, Method, Roi, RpmRange, Status, TimeWindow,
+    DecidedBy, Engine, JobControl, MeasureOptions, Measurement, Method, Roi, RpmRange, Status,
+    TimeWindow,
 };
 
 #[derive(Debug, clap::Args)]
@@ -33,6 +34,10 @@ pub struct EstimateArgs {
     /// Frame rate to assume when the clip's timestamps are missing or broken.
     #[arg(long)]
     pub fps_hint: Option<f64>,
+    /// Shutter open time per frame, milliseconds, as the camera reported it: its motion blur
+    /// tells the true speed past the sampling limit.
+    #[arg(long)]
+    pub exposure_ms: Option<f64>,
     #[command(flatten)]
     pub tracker: TrackerChoice,
     /// Also write the diagnostic pictures (overlay.png, plot.png) into this directory.
@@ -49,6 +54,11 @@ impl EstimateArgs {
                 "--fps-hint {fps} must be a frame rate in (0, 10000]"
             ));
         }
+        if let Some(ms) = self.exposure_ms
+            && !(ms.is_finite() && ms > 0.0 && ms <= 60_000.0)
+        {
+            return Err(format!("--exposure-ms {ms} must lie in (0, 60000]"));
+        }
         Ok(MeasureOptions {
             window: self.window,
             method: self.method,
@@ -56,6 +66,7 @@ impl EstimateArgs {
             blade_count: self.blade_count,
             roi: self.roi,
             fps_hint: self.fps_hint,
+            exposure_s: self.exposure_ms.map(|ms| ms * 1e-3),
             ..MeasureOptions::default()
         })
     }
@@ -149,6 +160,15 @@ pub fn human_summary(m: &Measurement) -> String {
             .map(|c| format!("{:.1}", c.rpm))
             .collect();
         out.push_str(&format!("candidates: {} RPM\n", list.join(", ")));
+    }
+    if let Some(by) = m.decided_by {
+        let why = match by {
+            DecidedBy::Frames => "the frames alone",
+            DecidedBy::ExpectedRpm => "the expected speed range",
+            DecidedBy::BladeCount => "the blade count",
+            DecidedBy::MotionBlur => "the motion blur and the exposure time",
+        };
+        out.push_str(&format!("decided by {why}\n"));
     }
     for method in &m.methods {
         match method.rpm {

@@ -8,7 +8,7 @@ use std::ops::Range;
 use nalgebra::{DMatrix, DVector};
 
 use super::polar::{Channels, Peak, PolarCorrelator, PolarSpectra, peak_near, peaks};
-use super::stats::{median, poly_fit, wrap_period};
+use super::stats::{median, poly_fit};
 use super::types::ProfilePoint;
 
 /// A pair of frames' measured rotation.
@@ -371,31 +371,6 @@ pub fn speed_profile(times: &[f64], angles: &[f64], width_s: f64) -> Vec<Profile
     profile
 }
 
-/// Every speed (RPM) that produces the same frame-to-frame picture as `rate_deg_s` for an
-/// object whose appearance repeats every `fold_deg`, up to `max_rpm`.
-pub fn alias_speeds(
-    rate_deg_s: f64,
-    frame_interval_s: f64,
-    fold_deg: f64,
-    max_rpm: f64,
-) -> Vec<f64> {
-    let step = rate_deg_s * frame_interval_s;
-    let base = wrap_period(step, fold_deg);
-    let mut speeds = Vec::new();
-    for m in -40i32..=40 {
-        let candidate = (base + m as f64 * fold_deg).abs() / frame_interval_s / 6.0;
-        if candidate <= max_rpm
-            && speeds
-                .iter()
-                .all(|s: &f64| (s - candidate).abs() > 1e-6 * (1.0 + candidate))
-        {
-            speeds.push(candidate);
-        }
-    }
-    speeds.sort_by(f64::total_cmp);
-    speeds
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -468,18 +443,6 @@ mod tests {
         for p in &profile {
             let expected = (720.0 - 60.0 * p.t_s) / 6.0;
             assert!((p.rpm - expected).abs() < 0.05, "{p:?} vs {expected}");
-        }
-    }
-
-    #[test]
-    fn aliases_of_a_three_fold_object() {
-        // 30°/frame at 30 fps = 150 RPM; with 120° symmetry the same pictures come from
-        // |30 − 120| = 90°/frame (450 RPM), 150°/frame (750 RPM), …
-        let speeds = alias_speeds(900.0, 1.0 / 30.0, 120.0, 800.0);
-        let expected = [150.0, 450.0, 750.0];
-        assert_eq!(speeds.len(), expected.len(), "{speeds:?}");
-        for (s, e) in speeds.iter().zip(expected) {
-            assert!((s - e).abs() < 1e-9, "{speeds:?}");
         }
     }
 }

@@ -3,6 +3,7 @@
 //! Each stage is a module with plain data in and out; only `decode` touches files. The
 //! [`Engine`] strings them together for one clip and is all the CLI and the service call.
 
+pub mod alias;
 pub mod angle;
 pub mod decode;
 pub mod error;

@@ -180,6 +180,10 @@ pub struct MeasureOptions {
     pub roi: Option<Roi>,
     /// Used only when the container's timestamps are missing or broken.
     pub fps_hint: Option<f64>,
+    /// Shutter open time per frame, seconds, when the camera reported it: the motion blur it
+    /// leaves tells the true speed past the sampling limit.
+    #[serde(default)]
+    pub exposure_s: Option<f64>,
     pub limits: DecodeLimits,
 }
 
@@ -349,13 +353,31 @@ pub struct Diagnostics {
     pub notes: Vec<String>,
 }
 
+/// What settled an `ok` answer among the speeds that give the same pictures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DecidedBy {
+    /// The frames alone: one speed well inside the sampling limit explains them.
+    Frames,
+    /// The `expected_rpm` hint held one candidate.
+    ExpectedRpm,
+    /// The `blade_count` hint fixed the symmetry the frames could not settle.
+    BladeCount,
+    /// The motion blur within a frame, with the exposure time reported for the clip.
+    MotionBlur,
+}
+
 /// The engine's answer for one clip.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Measurement {
     pub rpm: Option<f64>,
     pub rpm_uncertainty: Option<f64>,
     pub status: Status,
+    /// Every speed that explains the clip, the answer's first, then by physical plausibility.
     pub candidates: Vec<Candidate>,
+    /// What settled an `ok` answer (absent otherwise).
+    #[serde(default)]
+    pub decided_by: Option<DecidedBy>,
     pub methods: Vec<MethodEstimate>,
     pub profile: Vec<ProfilePoint>,
     /// Speed change over the analysed span, RPM per second (negative: slowing down).

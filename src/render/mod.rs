@@ -215,6 +215,7 @@ pub(crate) mod tests {
             rpm: Some(60.02),
             rpm_uncertainty: Some(0.05),
             status: Status::Ambiguous,
+            decided_by: None,
             candidates: vec![
                 Candidate {
                     rpm: 60.02,

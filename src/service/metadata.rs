@@ -176,6 +176,7 @@ impl JobMetadata {
             blade_count: self.blade_count,
             roi: self.roi,
             fps_hint: self.fps,
+            exposure_s: self.exposure_ns.map(|ns| ns as f64 * 1e-9),
             limits,
         }
     }

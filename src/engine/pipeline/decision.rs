@@ -1,139 +1,377 @@
-//! Fusion and candidates: which polar hypothesis is the answer, which other speeds explain
-//! the clip as well, and how much to believe it.
+//! Fusion and candidates: which speed is the answer, which other speeds give the same
+//! pictures, and whether the data (or a hint) settle it.
+//!
+//! The polar hypotheses are apparent speeds: a step per frame the correlation can see. For
+//! an object that looks the same after `fold` degrees, every speed on the ladder
+//! `apparent + n·fold/Δt` gives the same frames. Among those the frames alone settle only a
+//! step well inside the sampling limit (a far slower speed than every rival on the ladder);
+//! past that a hint, or the motion blur inside a frame, must decide, else the answer is
+//! `ambiguous` with the whole ladder as its candidates.
 
 use super::AMBIGUITY_MARGIN;
 use super::polar_pass::PolarOutcome;
+use crate::engine::alias::{apparent_step, ladder, symmetry_from_offsets};
 use crate::engine::angle::TrackRate;
-use crate::engine::estimate::{Hypothesis, alias_speeds};
-use crate::engine::types::{Candidate, CandidateOrigin, Flag, MeasureOptions, Status};
+use crate::engine::estimate::Hypothesis;
+use crate::engine::stats::wrap_period;
+use crate::engine::types::{
+    Candidate, CandidateOrigin, DecidedBy, Flag, MeasureOptions, RpmRange, Status,
+};
+
+/// The frames settle the slowest rung when its step is below this fraction of a fold: the
+/// next rung then turns at least 1.86 times as far per frame the other way.
+const DETERMINED_FOLD_FRACTION: f64 = 0.35;
+/// The ladder reaches this many turns per frame at least, and this speed at least: the
+/// fastest speeds a phone user films (drills, model propellers) within a few times the
+/// frame rate.
+const LADDER_TURNS_PER_FRAME: f64 = 1.5;
+const LADDER_MIN_RPM: f64 = 3000.0;
+/// A hypothesis this close (degrees per frame, modulo the fold) to a rung is that rung.
+const SAME_RUNG_DEG: f64 = 3.0;
+/// Slack on the motion-blur arc: the arc is measured to about a quarter.
+const BLUR_SLACK: f64 = 0.3;
 
 pub(super) struct Decision {
+    /// The measured hypothesis the answer's angles come from.
     pub chosen: Option<Hypothesis>,
+    /// The answer's speed minus the chosen hypothesis's (deg/s): a whole number of folds
+    /// per frame when the answer is an alias of what the frames show.
+    pub alias_offset_deg_s: f64,
     pub status: Status,
+    pub decided_by: Option<DecidedBy>,
     pub candidates: Vec<Candidate>,
     pub flags: Vec<Flag>,
     pub notes: Vec<String>,
+}
+
+/// What the decision weighs besides the polar hypotheses.
+pub(super) struct Cues<'a> {
+    pub tracks: Option<TrackRate>,
+    pub frame_interval: f64,
+    /// Arc turned while the shutter was open, degrees, read from the frames.
+    pub blur_arc_deg: Option<f64>,
+    /// Whether the object carries colour that could tell its grey look-alikes apart.
+    pub coloured: bool,
+    pub options: &'a MeasureOptions,
+}
+
+/// One speed that gives the frames the chosen hypothesis sees.
+#[derive(Debug, Clone, Copy)]
+struct Rung {
+    rate_deg_s: f64,
+    score: f64,
+    origin: CandidateOrigin,
+    /// Whether the blur within a frame allows it.
+    blur_allows: bool,
+    /// A hypothesis off the chosen one's ladder (it correlates less well, or as well).
+    rival: bool,
+}
+
+impl Rung {
+    fn rpm(&self) -> f64 {
+        self.rate_deg_s.abs() / 6.0
+    }
+
+    fn candidate(&self) -> Candidate {
+        Candidate {
+            rpm: self.rpm(),
+            score: self.score,
+            origin: self.origin,
+        }
+    }
 }
 
 fn rpm_of(h: &Hypothesis) -> f64 {
     h.model.omega.abs() / 6.0
 }
 
-/// Picks the speed: hints first (expected range), then agreement with the tracks where they
-/// are reliable, then the best correlation; says `ambiguous` when the evidence cannot choose.
-pub(super) fn decide(
-    polar: &PolarOutcome,
-    tracks: Option<TrackRate>,
-    options: &MeasureOptions,
-    frame_interval: f64,
-) -> Decision {
+/// Picks the speed and says how far the data settle it.
+pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
     let mut flags = Vec::new();
     let mut notes = Vec::new();
-    let mut pool: Vec<&Hypothesis> = polar.hypotheses.iter().filter(|h| h.score > 0.1).collect();
-    if let Some(range) = options.expected_rpm {
-        let before = pool.len();
-        pool.retain(|h| range.contains(rpm_of(h)));
-        if pool.is_empty() && before > 0 {
-            flags.push(Flag::HintExcludesAll);
-            notes.push(format!(
-                "no measured speed lies in the expected range {}–{} RPM",
-                range.lo, range.hi
-            ));
-        }
-    }
-    let Some(best) = pool.first().copied() else {
-        return Decision {
-            chosen: None,
-            status: Status::Failed,
-            candidates: Vec::new(),
-            flags,
-            notes,
-        };
+    let pool: Vec<&Hypothesis> = polar.hypotheses.iter().filter(|h| h.score > 0.1).collect();
+    let Some(chosen) = choose_hypothesis(&pool, cues.tracks) else {
+        return Decision::failed(flags, notes);
     };
-    let mut chosen = best;
-    if let Some(t) = tracks {
-        let tracks_rpm = t.rate_deg_s.abs() / 6.0;
-        if let Some(agreeing) = pool
-            .iter()
-            .find(|h| (rpm_of(h) - tracks_rpm).abs() <= 0.04 * tracks_rpm && t.points_used >= 10)
-        {
-            chosen = agreeing;
-        }
-    }
+    let dt = cues.frame_interval;
+    let close: Vec<&Hypothesis> = pool
+        .iter()
+        .copied()
+        .filter(|h| !std::ptr::eq(*h, chosen) && h.score >= chosen.score - AMBIGUITY_MARGIN)
+        .collect();
+    let (fold_deg, fold_source) = ladder_fold(polar, chosen, &close, cues);
+    let colour_breaks = cues.coloured && polar.symmetry_full < polar.symmetry_gray;
+    symmetry_note(
+        polar,
+        fold_deg,
+        fold_source,
+        colour_breaks,
+        &mut flags,
+        &mut notes,
+    );
+
+    // The rungs of the chosen hypothesis, and the hypotheses off its ladder: real rivals.
+    let on_ladder = |h: &Hypothesis| {
+        wrap_period((h.model.omega - chosen.model.omega) * dt, fold_deg).abs() <= SAME_RUNG_DEG
+    };
     let rivals: Vec<&Hypothesis> = pool
         .iter()
         .copied()
-        .filter(|h| {
-            !std::ptr::eq(*h, chosen) && (rpm_of(h) - rpm_of(chosen)).abs() > 0.03 * rpm_of(chosen)
-        })
+        .filter(|h| !on_ladder(h) && (rpm_of(h) - rpm_of(chosen)).abs() > 0.03 * rpm_of(chosen))
         .collect();
     let close_rivals = rivals
         .iter()
-        .filter(|h| h.score >= chosen.score - AMBIGUITY_MARGIN)
-        .count();
-    if polar.symmetry_gray > 1 {
-        flags.push(Flag::SymmetricObject);
-        notes.push(format!(
-            "the object's shape repeats every {:.0}° ({}-fold); colour {} it",
-            360.0 / polar.symmetry_gray as f64,
-            polar.symmetry_gray,
-            if polar.symmetry_full > 1 {
-                "does not break"
-            } else {
-                "breaks"
-            }
-        ));
-    }
-    let step = chosen.model.omega.abs() * frame_interval;
-    let near_fold_limit = step > 0.8 * polar.fold_deg / 2.0;
-    let mut status = Status::Ok;
-    // Tracks cannot settle a symmetric ambiguity: a tracker, too, follows each patch to the
-    // nearest look-alike. They only pick among hypotheses above.
-    if close_rivals > 0 && options.expected_rpm.is_none() {
-        status = Status::Ambiguous;
-    }
-    if near_fold_limit && options.expected_rpm.is_none() {
-        status = Status::Ambiguous;
+        .any(|h| h.score >= chosen.score - AMBIGUITY_MARGIN);
+    let max_rpm = (LADDER_TURNS_PER_FRAME * 60.0 / dt)
+        .max(LADDER_MIN_RPM)
+        .max(cues.options.expected_rpm.map_or(0.0, |r| r.hi));
+    let mut rungs = rungs(chosen, &rivals, fold_deg, max_rpm, cues);
+    let step = apparent_step(chosen.model.omega, dt, fold_deg);
+    // The ladder comes first, slowest rung first.
+    let past_limit = rungs.first().is_some_and(|r| !r.blur_allows);
+    let near_limit = step.abs() > DETERMINED_FOLD_FRACTION * fold_deg;
+    if near_limit || past_limit {
         flags.push(Flag::Aliased);
+    }
+    if past_limit {
         notes.push(format!(
-            "the object turns {step:.0}° between frames, close to the {:.0}° at which speeds cannot be told apart",
-            polar.fold_deg / 2.0
+            "the blur within a frame ({:.0}°) is more than the object could turn at the \
+             slowest speed that fits the frames: it turns faster than they show",
+            cues.blur_arc_deg.unwrap_or(0.0)
+        ));
+    } else if near_limit {
+        notes.push(format!(
+            "the frames show {:.0}° per frame, close to the {:.0}° at which speeds cannot \
+             be told apart",
+            step.abs(),
+            fold_deg / 2.0
         ));
     }
-    let mut candidates = vec![Candidate {
-        rpm: rpm_of(chosen),
-        score: chosen.score,
-        origin: CandidateOrigin::Measured,
-    }];
-    for h in &rivals {
-        candidates.push(Candidate {
-            rpm: rpm_of(h),
-            score: h.score,
-            origin: CandidateOrigin::Symmetry,
-        });
-    }
-    // Faster speeds that would give the same pictures (beyond the sampling limit).
-    let max_rpm = (360.0 / frame_interval / 6.0) * 1.5;
-    for speed in alias_speeds(chosen.model.omega, frame_interval, polar.fold_deg, max_rpm) {
-        if candidates
-            .iter()
-            .all(|c| (c.rpm - speed).abs() > 0.03 * speed.max(1.0))
-        {
-            candidates.push(Candidate {
-                rpm: speed,
-                score: 0.0,
-                origin: CandidateOrigin::Alias,
-            });
+
+    // Plausibility: what the blur allows first, then the chosen hypothesis's ladder (the
+    // best correlation), then the slowest.
+    rungs.sort_by(|a, b| {
+        b.blur_allows
+            .cmp(&a.blur_allows)
+            .then(a.rival.cmp(&b.rival))
+            .then(a.rate_deg_s.abs().total_cmp(&b.rate_deg_s.abs()))
+    });
+    let settled = settle(&mut rungs, cues, close_rivals || near_limit || past_limit);
+    let (status, decided_by) = match settled {
+        Settled::Hint(by) | Settled::Physics(by) => (Status::Ok, Some(by)),
+        Settled::Frames if fold_source == FoldSource::Hint => {
+            (Status::Ok, Some(DecidedBy::BladeCount))
         }
-    }
-    if let Some(range) = options.expected_rpm {
-        candidates.retain(|c| range.contains(c.rpm));
-    }
+        Settled::Frames => (Status::Ok, Some(DecidedBy::Frames)),
+        Settled::Open => (Status::Ambiguous, None),
+        Settled::Excluded(range) => {
+            flags.push(Flag::HintExcludesAll);
+            notes.push(format!(
+                "no speed that fits the frames lies in the expected range {}–{} RPM",
+                range.lo, range.hi
+            ));
+            return Decision::failed(flags, notes);
+        }
+    };
+    let answer = rungs[0];
     Decision {
         chosen: Some(chosen.clone()),
+        alias_offset_deg_s: answer.rate_deg_s - chosen.model.omega,
         status,
-        candidates,
+        decided_by,
+        candidates: rungs.iter().map(Rung::candidate).collect(),
         flags,
         notes,
+    }
+}
+
+impl Decision {
+    fn failed(flags: Vec<Flag>, notes: Vec<String>) -> Self {
+        Self {
+            chosen: None,
+            alias_offset_deg_s: 0.0,
+            status: Status::Failed,
+            decided_by: None,
+            candidates: Vec::new(),
+            flags,
+            notes,
+        }
+    }
+}
+
+/// The best correlation, unless reliable tracks agree with another hypothesis.
+fn choose_hypothesis<'a>(
+    pool: &[&'a Hypothesis],
+    tracks: Option<TrackRate>,
+) -> Option<&'a Hypothesis> {
+    let best = pool.first().copied()?;
+    let Some(t) = tracks.filter(|t| t.points_used >= 10) else {
+        return Some(best);
+    };
+    let tracks_rpm = t.rate_deg_s.abs() / 6.0;
+    let agreeing = pool
+        .iter()
+        .copied()
+        .find(|h| (rpm_of(h) - tracks_rpm).abs() <= 0.04 * tracks_rpm);
+    Some(agreeing.unwrap_or(best))
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum FoldSource {
+    /// The object shows no symmetry (colour included).
+    None,
+    /// The picture's own symmetry (grey and colour alike).
+    Picture,
+    /// Equally good hypotheses a whole number of folds apart.
+    LookAlikes,
+    /// The user's `blade_count`.
+    Hint,
+}
+
+/// The period (degrees) within which the frames cannot tell turns apart.
+fn ladder_fold(
+    polar: &PolarOutcome,
+    chosen: &Hypothesis,
+    close: &[&Hypothesis],
+    cues: &Cues<'_>,
+) -> (f64, FoldSource) {
+    if let Some(k) = cues.options.blade_count {
+        return (360.0 / k.max(1) as f64, FoldSource::Hint);
+    }
+    // Colour that tells the arms apart lifts the grey symmetry.
+    let colour_breaks = cues.coloured && polar.symmetry_full < polar.symmetry_gray;
+    let picture = if colour_breaks {
+        polar.symmetry_full
+    } else {
+        polar.symmetry_gray
+    }
+    .max(1);
+    let offsets: Vec<f64> = close
+        .iter()
+        .map(|h| (h.model.omega - chosen.model.omega) * cues.frame_interval)
+        .collect();
+    let look_alike = symmetry_from_offsets(&offsets, SAME_RUNG_DEG).unwrap_or(1);
+    if look_alike > picture && picture == 1 {
+        return (360.0 / look_alike as f64, FoldSource::LookAlikes);
+    }
+    match picture {
+        1 => (360.0, FoldSource::None),
+        k => (360.0 / k as f64, FoldSource::Picture),
+    }
+}
+
+fn symmetry_note(
+    polar: &PolarOutcome,
+    fold_deg: f64,
+    source: FoldSource,
+    colour_breaks: bool,
+    flags: &mut Vec<Flag>,
+    notes: &mut Vec<String>,
+) {
+    let order = (360.0 / fold_deg).round() as u32;
+    if polar.symmetry_gray > 1 || order > 1 {
+        flags.push(Flag::SymmetricObject);
+    }
+    let shown = polar.symmetry_gray.max(order);
+    if shown <= 1 {
+        return;
+    }
+    let how = match source {
+        FoldSource::Hint => "as the blade count says",
+        FoldSource::LookAlikes => "its turned copies match equally well",
+        _ if colour_breaks => "colour breaks it",
+        _ => "colour does not break it",
+    };
+    notes.push(format!(
+        "the object looks the same every {:.0}° ({shown}-fold): {how}",
+        360.0 / shown as f64
+    ));
+}
+
+/// The chosen hypothesis's ladder and the rival hypotheses, each marked for what the blur
+/// allows.
+fn rungs(
+    chosen: &Hypothesis,
+    rivals: &[&Hypothesis],
+    fold_deg: f64,
+    max_rpm: f64,
+    cues: &Cues<'_>,
+) -> Vec<Rung> {
+    let dt = cues.frame_interval;
+    let measured_step = chosen.model.omega * dt;
+    let allows = |rate: f64| blur_allows(rate, cues);
+    let mut out: Vec<Rung> = ladder(chosen.model.omega, dt, fold_deg, max_rpm)
+        .into_iter()
+        .map(|rate| Rung {
+            rate_deg_s: rate,
+            score: chosen.score,
+            origin: if (rate * dt - measured_step).abs() < 1e-6 {
+                CandidateOrigin::Measured
+            } else if (rate * dt - measured_step).abs() % 360.0 < 1e-6 {
+                CandidateOrigin::Alias
+            } else {
+                CandidateOrigin::Symmetry
+            },
+            blur_allows: allows(rate),
+            rival: false,
+        })
+        .collect();
+    for h in rivals {
+        out.push(Rung {
+            rate_deg_s: h.model.omega,
+            score: h.score,
+            origin: CandidateOrigin::Symmetry,
+            blur_allows: allows(h.model.omega),
+            rival: true,
+        });
+    }
+    out
+}
+
+/// Whether a speed could have left the blur measured within a frame. Without the exposure
+/// time, the shutter was open at most one frame interval, so a blur longer than the speed
+/// turns in a frame rules the speed out; with it, the blur must match the speed.
+fn blur_allows(rate_deg_s: f64, cues: &Cues<'_>) -> bool {
+    let Some(arc) = cues.blur_arc_deg else {
+        return true;
+    };
+    let open_s = cues.options.exposure_s.unwrap_or(cues.frame_interval);
+    let expected = rate_deg_s.abs() * open_s.min(cues.frame_interval);
+    if cues.options.exposure_s.is_none() {
+        return arc <= expected * (1.0 + BLUR_SLACK) + 1.0;
+    }
+    let tolerance = BLUR_SLACK * expected.max(arc) + 1.0;
+    (arc - expected).abs() <= tolerance
+}
+
+/// How the answer among the rungs was settled.
+enum Settled {
+    Hint(DecidedBy),
+    Physics(DecidedBy),
+    Frames,
+    Open,
+    Excluded(RpmRange),
+}
+
+/// Settles the answer (leaving it first in `rungs`): an expected range holding one rung, the
+/// blur with a known exposure allowing one, or the frames when nothing is in doubt.
+fn settle(rungs: &mut Vec<Rung>, cues: &Cues<'_>, in_doubt: bool) -> Settled {
+    if let Some(range) = cues.options.expected_rpm {
+        rungs.retain(|r| range.contains(r.rpm()));
+        let allowed = rungs.iter().filter(|r| r.blur_allows).count();
+        return match (rungs.len(), allowed) {
+            (0, _) => Settled::Excluded(range),
+            (1, _) | (_, 1) => Settled::Hint(DecidedBy::ExpectedRpm),
+            _ => Settled::Open,
+        };
+    }
+    let allowed = rungs.iter().filter(|r| r.blur_allows).count();
+    if cues.options.exposure_s.is_some() && cues.blur_arc_deg.is_some() && allowed == 1 {
+        return Settled::Physics(DecidedBy::MotionBlur);
+    }
+    if in_doubt || allowed == 0 {
+        Settled::Open
+    } else {
+        Settled::Frames
     }
 }

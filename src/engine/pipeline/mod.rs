@@ -9,6 +9,7 @@
 //! [`diagnostics`].
 
 mod answer;
+mod colour;
 mod crosscheck;
 mod decision;
 mod diagnostics;
@@ -249,14 +250,28 @@ impl Engine {
 
         let stage = Instant::now();
         let tracks_rate = tracks.as_ref().and_then(|t| t.rate);
-        let decision = polar
-            .as_ref()
-            .map(|p| decision::decide(p, tracks_rate, options, timeline.frame_interval));
+        let chroma_spread = geometry.as_ref().map_or(0.0, |g| {
+            let middle = &timeline.frames[(timeline.window.start + timeline.window.end) / 2];
+            let radius = g.map.plane_radius(&g.outline);
+            colour::chroma_spread(middle, &g.map, radius, POLAR_RING)
+        });
+        tracing::debug!(chroma_spread, "object colour");
+        let decision = polar.as_ref().map(|p| {
+            let cues = decision::Cues {
+                tracks: tracks_rate,
+                frame_interval: timeline.frame_interval,
+                blur_arc_deg: None,
+                coloured: colour::is_coloured(chroma_spread),
+                options,
+            };
+            decision::decide(p, &cues)
+        });
         let polar_window_rate = decision.as_ref().and_then(|d| {
             let h = d.chosen.as_ref()?;
             let window = timeline.diff_window.clone();
             let angles = solve_angles(&h.pairs, &timeline.diff_times, window.clone(), &h.model);
-            window_rate(&timeline.diff_times[window], &angles)
+            let (rate, error) = window_rate(&timeline.diff_times[window], &angles)?;
+            Some((rate + d.alias_offset_deg_s, error))
         });
         let period = methods::self_similarity(&timeline, object);
         let fold_deg = polar.as_ref().map(|p| p.fold_deg).unwrap_or(360.0);
@@ -329,9 +344,6 @@ impl Engine {
             rpm: answer.rpm,
             rpm_uncertainty: answer.rpm_uncertainty,
         }));
-        if options.expected_rpm.is_some() && answer.status == Status::Failed && polar.is_some() {
-            flags.push(Flag::HintExcludesAll);
-        }
         if answer.status == Status::Failed || answer.rpm.is_none() {
             answer.status = Status::Failed;
             answer.rpm = None;
@@ -363,6 +375,9 @@ impl Engine {
             rpm: answer.rpm,
             rpm_uncertainty: answer.rpm_uncertainty,
             status: answer.status,
+            decided_by: decision
+                .and_then(|d| d.decided_by)
+                .filter(|_| answer.status == Status::Ok),
             candidates: answer.candidates,
             methods: method_estimates,
             profile: series.profile,

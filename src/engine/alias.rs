@@ -1,0 +1,96 @@
+//! Speeds that give the same pictures: sampled once per frame, an object that looks the same
+//! after `fold` degrees cannot be told from one turning a whole number of folds more (or, in
+//! the other direction, fewer) per frame.
+
+use super::stats::wrap_period;
+
+/// Every signed speed (deg/s) that gives the same frames as `rate_deg_s`, slowest first:
+/// `base + n·fold/Δt` for all whole n with |speed| ≤ `max_rpm`, where `base` is the apparent
+/// speed (the step within ±fold/2). Ties in magnitude keep the positive first.
+pub fn ladder(rate_deg_s: f64, frame_interval_s: f64, fold_deg: f64, max_rpm: f64) -> Vec<f64> {
+    let base = apparent_step(rate_deg_s, frame_interval_s, fold_deg) / frame_interval_s;
+    let spacing = fold_deg / frame_interval_s;
+    let max_rate = max_rpm * 6.0;
+    let reach = (max_rate / spacing).ceil() as i64 + 1;
+    let mut rungs: Vec<f64> = (-reach..=reach)
+        .map(|n| base + n as f64 * spacing)
+        .filter(|r| r.abs() <= max_rate)
+        .collect();
+    rungs.sort_by(|a, b| a.abs().total_cmp(&b.abs()).then(b.total_cmp(a)));
+    rungs
+}
+
+/// The step per frame as the frames show it: within ±fold/2 (degrees).
+pub fn apparent_step(rate_deg_s: f64, frame_interval_s: f64, fold_deg: f64) -> f64 {
+    wrap_period(rate_deg_s * frame_interval_s, fold_deg)
+}
+
+/// The symmetry order that explains look-alike steps: `offsets_deg` are the per-frame steps
+/// of equally good speed hypotheses relative to the best one. Returns the largest k (2..=12)
+/// for which every offset is a whole number of 360/k folds within `tolerance_deg` and at
+/// least half of the k − 1 look-alike positions were seen (one stray rival near some fold of
+/// a large k is no evidence of k blades).
+pub fn symmetry_from_offsets(offsets_deg: &[f64], tolerance_deg: f64) -> Option<u32> {
+    let fits = |k: u32| {
+        let fold = 360.0 / k as f64;
+        if fold <= 2.0 * tolerance_deg {
+            return false;
+        }
+        let mut seen = vec![false; k as usize];
+        for d in offsets_deg {
+            if wrap_period(*d, fold).abs() > tolerance_deg {
+                return false;
+            }
+            seen[((d / fold).round() as i64).rem_euclid(k as i64) as usize] = true;
+        }
+        let copies = seen.iter().skip(1).filter(|s| **s).count();
+        2 * copies >= (k - 1) as usize && copies > 0
+    };
+    (2..=12).rev().find(|&k| fits(k))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ladder_of_a_three_fold_object() {
+        // 30°/frame at 30 fps = 150 RPM; with 120° symmetry the same pictures come from
+        // 30 − 120 = −90°/frame (450 RPM the other way), 150°/frame (750 RPM), −210°, …
+        let rpm: Vec<f64> = ladder(900.0, 1.0 / 30.0, 120.0, 1000.0)
+            .iter()
+            .map(|r| r / 6.0)
+            .collect();
+        let expected = [150.0, -450.0, 750.0];
+        assert_eq!(rpm.len(), 3, "{rpm:?}");
+        for (r, e) in rpm.iter().zip(expected) {
+            assert!((r - e).abs() < 1e-9, "{rpm:?}");
+        }
+    }
+
+    #[test]
+    fn ladder_starts_from_the_apparent_step() {
+        // 216°/frame (0.6 turn) looks like −144°/frame: both are on the ladder, slowest first.
+        let rungs = ladder(216.0 * 30.0, 1.0 / 30.0, 360.0, 3000.0);
+        assert!((rungs[0] - -144.0 * 30.0).abs() < 1e-9, "{rungs:?}");
+        assert!((rungs[1] - 216.0 * 30.0).abs() < 1e-9, "{rungs:?}");
+        // 1240 RPM of a 3-blade fan at 60 fps: 124°/frame looks like 4°/frame.
+        let fan = ladder(1240.0 * 6.0, 1.0 / 60.0, 120.0, 3000.0);
+        let rpm: Vec<f64> = fan.iter().map(|r| r / 6.0).collect();
+        assert!((rpm[0] - 40.0).abs() < 1e-9, "{rpm:?}");
+        assert!(rpm.iter().any(|r| (r - 1240.0).abs() < 1e-9), "{rpm:?}");
+        assert!(rpm.iter().any(|r| (r + 1160.0).abs() < 1e-9), "{rpm:?}");
+        assert!(rpm.iter().all(|r| r.abs() <= 3000.0));
+    }
+
+    #[test]
+    fn symmetry_read_from_look_alike_steps() {
+        // A 4-blade fan: hypotheses a quarter, half and three quarters of a turn apart.
+        assert_eq!(symmetry_from_offsets(&[90.5, 180.0, -89.6], 3.0), Some(4));
+        // Only a half-turn look-alike: two-fold.
+        assert_eq!(symmetry_from_offsets(&[179.0], 3.0), Some(2));
+        // An unrelated rival says nothing about symmetry.
+        assert_eq!(symmetry_from_offsets(&[37.0], 3.0), None);
+        assert_eq!(symmetry_from_offsets(&[], 3.0), None);
+    }
+}
