@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use serde::Serialize;
 
-use crate::synth::{self, GroundTruth, Pattern, SynthSpec};
+use crate::synth::{self, Grille, GroundTruth, Pattern, SynthSpec};
 
 #[derive(Debug, clap::Args)]
 pub struct SynthArgs {
@@ -32,15 +32,33 @@ pub struct SynthArgs {
     /// Disc radius as a fraction of half the shorter side.
     #[arg(long, default_value_t = 0.8)]
     pub radius: f64,
-    /// texture, symmetric:K (K identical arms) or markers:K (K arms, one coloured marker).
+    /// What turns. An opaque disc: texture (random colour texture), symmetric:K (K identical
+    /// grey arms) or markers:K (K arms, one marker differing in colour only). Open, with the
+    /// static scene showing through: fan:K[:thin][:translucent][:marked] (K identical blades
+    /// on a hub, 1 ≤ K ≤ 12; thin = 10° blades instead of 30°; translucent = blades at 42 %
+    /// opacity; marked = a red band on one blade, differing in colour and luma) or
+    /// spokes:K[:valve] (a wheel with K spokes, 1 ≤ K ≤ 36; valve = a brass valve on the rim).
+    /// Modifiers in any order, e.g. fan:2:thin:marked.
     #[arg(long, default_value = "texture")]
     pub pattern: String,
+    /// A static guard in front of the rotor: bars:N (N parallel bars across it) or rings:N
+    /// (N concentric rings), 1 ≤ N ≤ 32.
+    #[arg(long, value_parser = Grille::parse)]
+    pub grille: Option<Grille>,
+    /// A static textured back plate behind the rotor, filling its circle (shows between
+    /// blades or spokes instead of the background).
+    #[arg(long)]
+    pub housing: bool,
     /// Sensor noise standard deviation, grey levels.
     #[arg(long, default_value_t = 0.0)]
     pub noise: f64,
     /// Motion blur: shutter open as a fraction of the frame interval.
     #[arg(long, default_value_t = 0.0)]
     pub blur: f64,
+    /// Rolling shutter: time to read the picture out from the top row to the bottom one,
+    /// milliseconds (0 = global shutter). The middle row is exposed at the frame time.
+    #[arg(long, default_value_t = 0.0)]
+    pub rolling_shutter_ms: f64,
     /// Camera shake amplitude, pixels.
     #[arg(long, default_value_t = 0.0)]
     pub shake: f64,
@@ -97,6 +115,9 @@ pub fn run(args: SynthArgs) -> i32 {
         shake_px: args.shake,
         background_seed: args.seed.wrapping_add(1),
         timestamp_jitter_frac: args.jitter,
+        grille: args.grille,
+        housing: args.housing,
+        readout_s: args.rolling_shutter_ms / 1000.0,
     };
     match synth::write_clip(&spec, &args.out) {
         Ok(()) => {
