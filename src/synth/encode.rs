@@ -140,3 +140,68 @@ impl Drop for TempFile {
         let _ = std::fs::remove_file(&self.path);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::{Pattern, frame_time};
+
+    /// Presentation timestamps of the decoded frames, in stream ticks.
+    fn probed_pts(path: &Path) -> Vec<i64> {
+        let output = Command::new("ffprobe")
+            .args(["-v", "error", "-select_streams", "v:0"])
+            .args(["-show_entries", "frame=pts", "-of", "default=nw=1:nk=1"])
+            .arg(path)
+            .output()
+            .expect("ffprobe runs");
+        assert!(output.status.success(), "ffprobe failed");
+        String::from_utf8_lossy(&output.stdout)
+            .lines()
+            .map(|line| line.trim().parse().expect("whole-tick pts"))
+            .collect()
+    }
+
+    #[test]
+    fn jittered_timestamps_are_looked_up_in_a_balanced_tree() {
+        let spec = SynthSpec {
+            frames: 3,
+            timestamp_jitter_frac: 0.2,
+            ..SynthSpec::default()
+        };
+        let [a, b] = [1, 2].map(|i| frame_pts(&spec, i));
+        assert_eq!(
+            pts_expression(&spec),
+            format!("if(lt(N,1),0,if(lt(N,2),{a},{b}))")
+        );
+        let steady = SynthSpec {
+            fps: 30000.0 / 1001.0,
+            ..SynthSpec::default()
+        };
+        assert_eq!(pts_expression(&steady), "round(N/29.97002997002997*90000)");
+    }
+
+    #[test]
+    fn long_clips_keep_exact_timestamps() {
+        let dir = tempfile::tempdir().unwrap();
+        let ntsc = 30000.0 / 1001.0;
+        for (fps, frames, jitter) in [(240.0, 720, 0.0), (ntsc, 1800, 0.0), (ntsc, 720, 0.2)] {
+            let spec = SynthSpec {
+                width: 64,
+                height: 48,
+                fps,
+                frames,
+                timestamp_jitter_frac: jitter,
+                pattern: Pattern::parse("fan:3", 1).unwrap(),
+                ..SynthSpec::default()
+            };
+            let path = dir.path().join(format!("long-{frames}-{jitter}.mp4"));
+            write_clip(&spec, &path).unwrap();
+            let pts = probed_pts(&path);
+            assert_eq!(pts.len(), frames, "{fps} fps, jitter {jitter}");
+            for (index, &ticks) in pts.iter().enumerate() {
+                assert_eq!(ticks, frame_pts(&spec, index), "frame {index} at {fps} fps");
+                assert_eq!(ticks as f64 / TIME_BASE_HZ as f64, frame_time(&spec, index));
+            }
+        }
+    }
+}

@@ -349,7 +349,7 @@ fn background_table(spec: &SynthSpec) -> RgbaTable {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::{Pattern, render_frame};
+    use crate::synth::{Grille, Pattern, render_frame, row_time};
     use std::f64::consts::PI;
 
     fn luma(rgb: &[u8], width: usize, x: usize, y: usize) -> f64 {
@@ -541,5 +541,220 @@ mod tests {
         assert!(!on_disc(cx + 1.05 * radius, cy));
         let truth = spec.ground_truth();
         assert!((truth.semi_minor_px - b).abs() < 1e-9);
+    }
+
+    fn fan(blades: u32) -> Pattern {
+        Pattern::parse(&format!("fan:{blades}"), 5).unwrap()
+    }
+
+    /// A spec whose frame `n` shows the rotor turned by `n · step_rad` (fps 10).
+    fn stepping(pattern: Pattern, step_rad: f64) -> SynthSpec {
+        SynthSpec {
+            width: 160,
+            height: 128,
+            fps: 10.0,
+            rpm: step_rad * 10.0 * 60.0 / TAU,
+            pattern,
+            ..SynthSpec::default()
+        }
+    }
+
+    fn max_difference(a: &[u8], b: &[u8]) -> u8 {
+        a.iter()
+            .zip(b)
+            .map(|(p, q)| p.abs_diff(*q))
+            .max()
+            .unwrap_or(0)
+    }
+
+    #[test]
+    fn open_rotors_repeat_after_one_pitch_and_marks_break_that() {
+        let cases = [
+            ("fan:2:thin", false),
+            ("fan:3", false),
+            ("fan:5:translucent", false),
+            ("spokes:7", false),
+            ("fan:3:marked", true),
+            ("fan:4:thin:marked", true),
+            ("spokes:5:valve", true),
+        ];
+        for (text, marked) in cases {
+            let pattern = Pattern::parse(text, 3).unwrap();
+            let pitch = TAU / pattern.arm_count().unwrap() as f64;
+            for (tilt, housing) in [(0.0, false), (35.0, true)] {
+                let spec = SynthSpec {
+                    view_tilt_deg: tilt,
+                    tilt_axis_deg: 20.0,
+                    housing,
+                    ..stepping(pattern, pitch / 2.0)
+                };
+                let renderer = Renderer::new(&spec).unwrap();
+                let (_, start) = renderer.frame(0);
+                let (_, half_turned) = renderer.frame(1);
+                let (_, turned) = renderer.frame(2);
+                let after_pitch = max_difference(&start, &turned);
+                assert!(
+                    max_difference(&start, &half_turned) > 60,
+                    "{text}: half a pitch looks the same"
+                );
+                if marked {
+                    assert!(after_pitch > 40, "{text}: mark invisible ({after_pitch})");
+                } else {
+                    assert!(
+                        after_pitch <= 1,
+                        "{text}: one pitch on differs by {after_pitch}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn marks_change_luma_as_well_as_colour() {
+        for text in ["fan:3:marked", "spokes:6:valve"] {
+            let pattern = Pattern::parse(text, 3).unwrap();
+            let spec = stepping(pattern, TAU / pattern.arm_count().unwrap() as f64);
+            let renderer = Renderer::new(&spec).unwrap();
+            let (_, a) = renderer.frame(0);
+            let (_, b) = renderer.frame(1);
+            let biggest = (0..a.len() / 3)
+                .map(|i| (luma(&a, 1, i, 0) - luma(&b, 1, i, 0)).abs())
+                .fold(0.0, f64::max);
+            assert!(biggest > 30.0, "{text}: the mark changes luma by {biggest}");
+            assert_eq!(spec.ground_truth().grey_symmetry_order, 1);
+        }
+    }
+
+    /// Pixel nearest the disc-plane point at `fraction` of the radius in direction `deg`
+    /// (face-on view, so the disc plane is the picture).
+    fn pixel_at(spec: &SynthSpec, fraction: f64, deg: f64) -> (usize, usize) {
+        let (cx, cy) = spec.centre_px();
+        let r = fraction * spec.radius_px();
+        let a = deg.to_radians();
+        (
+            (cx + r * a.cos()).round() as usize,
+            (cy + r * a.sin()).round() as usize,
+        )
+    }
+
+    #[test]
+    fn the_scene_behind_shows_between_blades_and_through_translucent_ones() {
+        for housing in [false, true] {
+            let spec = SynthSpec {
+                housing,
+                ..stepping(fan(3), 0.0)
+            };
+            let renderer = Renderer::new(&spec).unwrap();
+            let (_, rgb) = renderer.frame(0);
+            let (cx, cy) = spec.centre_px();
+            let behind = |x: usize, y: usize| match &renderer.housing {
+                Some(plate) => plate.sample(x as f64 - cx, y as f64 - cy),
+                None => renderer.background.sample(x as f64, y as f64),
+            };
+            // Blades along 0°, 120° and 240° (swept ahead a little towards the tips).
+            for (fraction, deg) in [(0.5, 60.0), (0.7, 180.0), (0.9, 300.0), (0.4, -60.0)] {
+                let (x, y) = pixel_at(&spec, fraction, deg);
+                let i = (y * spec.width as usize + x) * 3;
+                for (c, expected) in behind(x, y).into_iter().enumerate() {
+                    let got = rgb[i + c] as f32;
+                    assert!((got - expected).abs() <= 0.5, "{got} vs {expected} behind");
+                }
+            }
+        }
+        let seen_on_blade = |pattern: &str, housing: bool| {
+            let spec = SynthSpec {
+                housing,
+                ..stepping(Pattern::parse(pattern, 5).unwrap(), 0.0)
+            };
+            let (x, y) = pixel_at(&spec, 0.5, 0.0);
+            luma(&render_frame(&spec, 0).1, spec.width as usize, x, y)
+        };
+        // An opaque blade hides the housing; a translucent one lets it show.
+        assert_eq!(seen_on_blade("fan:3", false), seen_on_blade("fan:3", true));
+        let change =
+            seen_on_blade("fan:3:translucent", false) - seen_on_blade("fan:3:translucent", true);
+        assert!(
+            change.abs() > 5.0,
+            "housing changes a translucent blade by {change}"
+        );
+        assert_ne!(
+            seen_on_blade("fan:3", false),
+            seen_on_blade("fan:3:translucent", false)
+        );
+    }
+
+    #[test]
+    fn grille_and_housing_stand_still_while_the_rotor_turns() {
+        for grille in [Grille::Bars { count: 4 }, Grille::Rings { count: 3 }] {
+            let spec = SynthSpec {
+                grille: Some(grille),
+                housing: true,
+                exposure_frac: 0.5,
+                ..stepping(fan(3), 0.4)
+            };
+            let renderer = Renderer::new(&spec).unwrap();
+            let frames: Vec<Vec<u8>> = (0..4).map(|i| renderer.frame(i).1).collect();
+            let (cx, cy) = spec.centre_px();
+            let grille_table = renderer.grille.as_ref().unwrap();
+            let (mut on_grille, mut moving) = (0, 0);
+            for y in 0..spec.height as usize {
+                for x in 0..spec.width as usize {
+                    let i = (y * spec.width as usize + x) * 3;
+                    let covered = grille_table.sample_rgba(x as f64 - cx, y as f64 - cy)[3];
+                    let still = frames.iter().all(|f| f[i..i + 3] == frames[0][i..i + 3]);
+                    if covered > 0.999 {
+                        on_grille += 1;
+                        assert!(still, "{grille:?} moved at ({x}, {y})");
+                    } else if !still {
+                        moving += 1;
+                    }
+                }
+            }
+            assert!(
+                on_grille > 200 && moving > 2000,
+                "{on_grille} on the grille, {moving} moving"
+            );
+        }
+    }
+
+    #[test]
+    fn rolling_shutter_rows_are_exposed_at_their_own_time() {
+        // Rows 16 and 79 of 96 read 0.05 s before and after the middle: with the frame at
+        // 0.1 s (10 fps) they show what global-shutter frames 1 and 3 at 20 fps show. The
+        // exposure (0.05 s) is the same in both.
+        let (height, early, late) = (96u32, 16usize, 79usize);
+        let readout_s = 0.05 / (0.5 - early as f64 / (height - 1) as f64);
+        for pattern in [
+            Pattern::RandomTexture { seed: 4 },
+            Pattern::parse("fan:3:marked", 4).unwrap(),
+        ] {
+            let global = SynthSpec {
+                width: 96,
+                height,
+                fps: 20.0,
+                rpm: 150.0,
+                exposure_frac: 1.0,
+                pattern,
+                ..SynthSpec::default()
+            };
+            let rolling = SynthSpec {
+                fps: 10.0,
+                exposure_frac: 0.5,
+                readout_s,
+                ..global.clone()
+            };
+            assert!((row_time(&rolling, 0.1, early as u32) - 0.05).abs() < 1e-12);
+            let row = |rgb: &[u8], y: usize| rgb[y * 96 * 3..(y + 1) * 96 * 3].to_vec();
+            let (_, frame) = render_frame(&rolling, 1);
+            let shot = |index| render_frame(&global, index).1;
+            assert!(max_difference(&row(&frame, early), &row(&shot(1), early)) <= 1);
+            assert!(max_difference(&row(&frame, late), &row(&shot(3), late)) <= 1);
+            // A global shutter at the frame's own time shows those rows elsewhere.
+            assert!(max_difference(&row(&frame, early), &row(&shot(2), early)) > 30);
+            assert!(max_difference(&row(&frame, late), &row(&shot(2), late)) > 30);
+            let truth = rolling.ground_truth();
+            assert_eq!((truth.exposure_s, truth.readout_s), (0.05, readout_s));
+            assert!((truth.mean_rpm - 150.0).abs() < 1e-9);
+        }
     }
 }
