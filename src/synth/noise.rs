@@ -17,6 +17,16 @@ impl SplitMix64 {
         Self { state: seed }
     }
 
+    /// The generator `draws` draws on from `self`: the state is a counter, so it jumps
+    /// there at once (which lets rows of one frame draw their noise in parallel).
+    pub(super) fn skipped(&self, draws: u64) -> Self {
+        Self {
+            state: self
+                .state
+                .wrapping_add(draws.wrapping_mul(0x9e37_79b9_7f4a_7c15)),
+        }
+    }
+
     fn next_u64(&mut self) -> u64 {
         self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
         mix64(self.state)

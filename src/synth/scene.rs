@@ -9,6 +9,7 @@
 //! layers behind do not change while the shutter is open.
 
 use std::f64::consts::TAU;
+use std::sync::Mutex;
 
 use super::noise::{
     COLOUR_SALT, HOUSING_SALT, NOISE_SALT, SHAKE_SALT, SplitMix64, fractal, mix64,
@@ -162,52 +163,68 @@ impl Renderer {
     }
 
     /// Renders frame `index`: its time and packed RGB24 rows.
+    ///
+    /// Rows are rendered on all cores (each row's noise is drawn from its own place in the
+    /// frame's noise sequence, so the pixels do not depend on the thread count).
     pub fn frame(&self, index: usize) -> (f64, Vec<u8>) {
         let spec = &self.spec;
         let t = frame_time(spec, index);
         // Without a rolling shutter every row shares one exposure: sample it once.
         let global = (spec.readout_s == 0.0).then(|| self.shutter(t));
-        let mut noise = SplitMix64::new(mix64(spec.background_seed ^ NOISE_SALT) ^ index as u64);
-        let mut rgb = Vec::with_capacity(spec.width as usize * spec.height as usize * 3);
-        for y in 0..spec.height {
-            let t_row = super::row_time(spec, t, y);
-            let row_shutter;
-            let shutter = match &global {
-                Some(shutter) => shutter,
-                None => {
-                    row_shutter = self.shutter(t_row);
-                    &row_shutter
-                }
-            };
-            self.render_row(y, t_row, shutter, &mut noise, &mut rgb);
-        }
+        let noise = SplitMix64::new(mix64(spec.background_seed ^ NOISE_SALT) ^ index as u64);
+        let row_len = spec.width as usize * 3;
+        let mut rgb = vec![0u8; row_len * spec.height as usize];
+        let rows = Mutex::new(rgb.chunks_mut(row_len).enumerate());
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        std::thread::scope(|scope| {
+            for _ in 0..threads.min(spec.height as usize) {
+                scope.spawn(|| {
+                    loop {
+                        let next = rows.lock().expect("no row panics").next();
+                        let Some((y, row)) = next else { break };
+                        let noise = noise.skipped((y * row_len) as u64);
+                        self.render_row(y as u32, t, global.as_ref(), noise, row);
+                    }
+                });
+            }
+        });
         (t, rgb)
     }
 
-    /// Appends row `y`, exposed around `t_row`, to `rgb`, with sensor noise from `noise`.
+    /// Renders row `y` of the frame at `frame_t` into `out`, with sensor noise from `noise`;
+    /// `global` holds the shutter samples every row shares, if they do.
     fn render_row(
         &self,
         y: u32,
-        t_row: f64,
-        shutter: &Shutter,
-        noise: &mut SplitMix64,
-        rgb: &mut Vec<u8>,
+        frame_t: f64,
+        global: Option<&Shutter>,
+        mut noise: SplitMix64,
+        out: &mut [u8],
     ) {
+        let t_row = super::row_time(&self.spec, frame_t, y);
+        let own_shutter;
+        let shutter = match global {
+            Some(shutter) => shutter,
+            None => {
+                own_shutter = self.shutter(t_row);
+                &own_shutter
+            }
+        };
         // The camera moves a fraction of a pixel while the shutter is open: one offset per
         // row (so per frame without a rolling shutter).
         let (shake_x, shake_y) = self.shake.offset(t_row);
         let sigma = self.spec.noise_sigma as f32;
         let scene_y = y as f64 - shake_y;
-        for x in 0..self.spec.width {
+        for (x, pixel) in out.chunks_exact_mut(3).enumerate() {
             let colour = self.scene_colour(x as f64 - shake_x, scene_y, shutter);
-            for value in colour {
+            for (value, byte) in colour.into_iter().zip(pixel) {
                 let value = if sigma > 0.0 {
                     value + sigma * noise.next_gaussian() as f32
                 } else {
                     value
                 };
                 // Round half up (the cast truncates a non-negative value).
-                rgb.push((value.clamp(0.0, 255.0) + 0.5) as u8);
+                *byte = (value.clamp(0.0, 255.0) + 0.5) as u8;
             }
         }
     }
