@@ -102,10 +102,17 @@ fn otsu_threshold(values: &[f32]) -> f32 {
     (best_bin as f32 + 0.5) / (BINS - 1) as f32 * max
 }
 
-/// The largest 4-connected component of a mask, as pixel indices.
-fn largest_component(mask: &[bool], width: usize, height: usize) -> Vec<usize> {
+/// Components this large against the largest belong to the object too.
+const MAJOR_COMPONENT: f64 = 0.25;
+
+/// The 4-connected components of a mask at least [`MAJOR_COMPONENT`] the size of the largest,
+/// together, as pixel indices. An open rotor filmed in step with its blades (a 3-blade fan
+/// turning 40° a frame shows its blades in only three places) sweeps separate sectors around
+/// the axis, not one disc: together they still have the disc's centre and moments, while
+/// specks of noise stay out.
+fn major_components(mask: &[bool], width: usize, height: usize) -> Vec<usize> {
     let mut label = vec![false; mask.len()];
-    let mut best: Vec<usize> = Vec::new();
+    let mut components: Vec<Vec<usize>> = Vec::new();
     let mut stack = Vec::new();
     for start in 0..mask.len() {
         if !mask[start] || label[start] {
@@ -130,11 +137,14 @@ fn largest_component(mask: &[bool], width: usize, height: usize) -> Vec<usize> {
                 }
             }
         }
-        if component.len() > best.len() {
-            best = component;
-        }
+        components.push(component);
     }
-    best
+    let largest = components.iter().map(Vec::len).max().unwrap_or(0);
+    components
+        .into_iter()
+        .filter(|c| c.len() as f64 >= MAJOR_COMPONENT * largest as f64)
+        .flatten()
+        .collect()
 }
 
 /// What the swept region says about the object.
@@ -154,7 +164,7 @@ pub fn swept_region(frames: &[Frame]) -> Option<SweptRegion> {
     let (w, h) = (spread.width, spread.height);
     let threshold = otsu_threshold(&spread.data);
     let mask: Vec<bool> = spread.data.iter().map(|v| *v > threshold).collect();
-    let mut region = largest_component(&mask, w, h);
+    let mut region = major_components(&mask, w, h);
     if region.len() < 64 {
         return None;
     }
@@ -280,15 +290,22 @@ mod tests {
     }
 
     #[test]
-    fn largest_component_ignores_specks() {
-        let (w, h) = (10, 10);
+    fn major_components_ignore_specks_and_keep_sectors() {
+        let (w, h) = (12, 12);
         let mut mask = vec![false; w * h];
         for y in 2..6 {
             for x in 2..6 {
                 mask[y * w + x] = true;
             }
         }
-        mask[9 * w + 9] = true;
-        assert_eq!(largest_component(&mask, w, h).len(), 16);
+        mask[11 * w + 11] = true;
+        assert_eq!(major_components(&mask, w, h).len(), 16);
+        // A second sector of 12 pixels (three quarters of the first) belongs to the object.
+        for y in 8..11 {
+            for x in 7..11 {
+                mask[y * w + x] = true;
+            }
+        }
+        assert_eq!(major_components(&mask, w, h).len(), 28);
     }
 }

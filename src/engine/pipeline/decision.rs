@@ -19,8 +19,8 @@ use crate::engine::types::{
 };
 
 /// The frames settle the slowest rung when its step is below this fraction of a fold: the
-/// next rung then turns at least 1.86 times as far per frame the other way.
-const DETERMINED_FOLD_FRACTION: f64 = 0.35;
+/// next rung then turns more than twice as far per frame the other way.
+const DETERMINED_FOLD_FRACTION: f64 = 0.32;
 /// The ladder reaches this many turns per frame at least, and this speed at least: the
 /// fastest speeds a phone user films (drills, model propellers) within a few times the
 /// frame rate.
