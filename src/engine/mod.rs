@@ -4,6 +4,7 @@
 //! [`Engine`] strings them together for one clip and is all the CLI and the service call.
 
 pub mod angle;
+pub mod blur;
 pub mod decode;
 pub mod error;
 pub mod estimate;

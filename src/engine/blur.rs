@@ -1,0 +1,419 @@
+//! Motion blur as a speed cue: the arc the object turns while the shutter is open.
+//!
+//! Past the sampling limit a spinning object's frames cannot tell its speed from its aliases;
+//! the blur inside one frame can. While the shutter is open every point is smeared along its
+//! circle by the same angle b at every radius, so each ring's angular signal is the sharp
+//! signal convolved with a box of width b. The derivative of a box-blurred signal is the
+//! difference of two sharp copies b apart, so the autocorrelation of the angular derivative
+//! has a negative lobe of half its central height at a lag of ±b — at the same lag on every
+//! ring. Optics, compression and texture act over a fixed number of pixels instead (an angle
+//! that shrinks with radius), so their lobes fall at different lags on different rings and
+//! average away, and they never reach the depth of a blur lobe.
+//!
+//! The ring signals are read from the frames' luma, spectra per frame, and only harmonics that
+//! change from frame to frame count: see [`MOVING_FRACTION`].
+
+use std::f64::consts::PI;
+
+use rustfft::num_complex::Complex64;
+use rustfft::{Fft, FftPlanner};
+
+use super::image::Frame;
+use super::rectify::PlaneMap;
+
+/// The arc the object turns while the shutter is open, read from the frames themselves.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionBlur {
+    /// Degrees; 0 when the frames show no blur beyond the pixel scale.
+    pub arc_deg: f64,
+    /// How clearly the frames decide, 0..=1: for a blur, the blur lobe's depth against the
+    /// ideal one; for sharp frames, how far the deepest lobe stays from counting as blur.
+    pub confidence: f64,
+}
+
+/// Most frames sampled per call: the object's texture is the same in every frame, so more
+/// frames mostly average noise; rings, not frames, bring independent texture.
+const MAX_FRAMES: usize = 16;
+/// Samples around each ring: 0.35° apart, finer than a pixel at the rim of a 150 px object.
+const ANGLES: usize = 1024;
+/// Rings, spread between these fractions of the object's radius: the hub has too little
+/// angular detail, the rim risks the background.
+const RINGS: usize = 12;
+const RING_SPAN: (f64, f64) = (0.3, 0.9);
+/// Fewest rings (on the picture, with texture above the noise) for an answer.
+const MIN_RINGS: usize = 4;
+/// Smallest object radius (plane pixels) worth reading: below it a blur of a few degrees is
+/// a pixel or two even at the rim.
+const MIN_RADIUS_PX: f64 = 24.0;
+/// Detail finer than this wavelength (pixels) is dropped: mostly noise and compression, and
+/// no blur cue lives there (a blurred ring has none).
+const CUT_WAVELENGTH_PX: f64 = 6.0;
+/// A lobe at least this deep (of the central height) is a blur; an ideal one is
+/// [`IDEAL_LOBE`]. Sharp textured frames stay above −0.17 in the tests, blurred ones below −0.22.
+const BLUR_LOBE: f64 = -0.2;
+const IDEAL_LOBE: f64 = -0.5;
+/// A k-fold symmetric object's autocorrelation is even and repeats every 360°/k, so it always
+/// has an extremum at 180°/k, blurred or not (a sharp three-blade pattern shows −0.3 there):
+/// a lobe within [`HALF_PERIOD_TOLERANCE`] of that lag must be this deep.
+const HALF_PERIOD_LOBE: f64 = -0.5;
+const HALF_PERIOD_TOLERANCE: f64 = 0.1;
+/// Share of the power on multiples of k that makes an object k-fold symmetric.
+const SYMMETRY_SHARE: f64 = 0.8;
+/// Fraction of a harmonic's power that must change from frame to frame for it to count as
+/// the object's: below it the harmonic is mostly static (or the sampled frames happen to
+/// show the object at orientations that leave it unchanged) and is filled in from its
+/// neighbours instead.
+const MOVING_FRACTION: f64 = 0.6;
+
+/// One ring's angular power spectrum (harmonics 0..=ANGLES/2) of what turns with the object.
+#[derive(Debug, Clone)]
+struct RingPower {
+    radius_px: f64,
+    power: Vec<f64>,
+}
+
+/// The blur arc of the object `map` places, `radius_px` in plane pixels; `None` when the
+/// frames cannot tell: too few frames or too small an object, too little of it on the
+/// picture, or too little texture above the noise.
+pub fn motion_blur(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Option<MotionBlur> {
+    if !(radius_px >= MIN_RADIUS_PX) {
+        return None;
+    }
+    let rings = ring_power(frames, map, radius_px);
+    let inverse = FftPlanner::new().plan_fft_inverse(ANGLES);
+    let curves: Vec<Vec<f64>> = rings
+        .iter()
+        .filter_map(|ring| derivative_autocorrelation(ring, inverse.as_ref()))
+        .collect();
+    if curves.len() < MIN_RINGS {
+        return None;
+    }
+    let mut mean = vec![0.0; ANGLES / 2 + 1];
+    for curve in &curves {
+        for (m, c) in mean.iter_mut().zip(curve) {
+            *m += c / curves.len() as f64;
+        }
+    }
+    let (lag_deg, depth) = deepest(&mean);
+    let order = symmetry_order(&rings);
+    let needed = match order {
+        Some(order) if is_half_period(lag_deg, order) => HALF_PERIOD_LOBE,
+        _ => BLUR_LOBE,
+    };
+    let arc_deg = order.map_or(lag_deg, |order| fold(lag_deg, order));
+    Some(if depth <= needed {
+        MotionBlur {
+            arc_deg,
+            confidence: (depth / IDEAL_LOBE).clamp(0.0, 1.0),
+        }
+    } else {
+        MotionBlur {
+            arc_deg: 0.0,
+            confidence: (1.0 - depth / needed).clamp(0.0, 1.0),
+        }
+    })
+}
+
+/// Frames spread evenly over those passed, at most [`MAX_FRAMES`].
+fn spread(frames: &[Frame]) -> Vec<&Frame> {
+    let count = frames.len().min(MAX_FRAMES);
+    (0..count)
+        .map(|i| &frames[i * frames.len() / count])
+        .collect()
+}
+
+/// Each ring's power spectrum over the spread frames; rings off the picture are left out.
+///
+/// Static parts (background through the object, a housing, a grille) must not count as
+/// sharp. A harmonic of a static part is the same in every frame, while the object's turns
+/// its phase, so per harmonic the share of the power that changes from frame to frame tells
+/// them apart. This beats subtracting the temporal mean, which also removes whatever part of
+/// the object looks the same at the sampled orientations (at 120° per frame, every third
+/// harmonic: a false 120° lobe), and beats frame differences, whose spectrum carries the
+/// inter-frame turn's own null pattern (a difference of two turned copies is a blur lobe).
+fn ring_power(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Vec<RingPower> {
+    let chosen = spread(frames);
+    if chosen.len() < 3 {
+        return Vec::new();
+    }
+    let fft = FftPlanner::new().plan_fft_forward(ANGLES);
+    let directions = super::polar::directions(ANGLES);
+    (0..RINGS)
+        .filter_map(|ring| {
+            let fraction =
+                RING_SPAN.0 + (RING_SPAN.1 - RING_SPAN.0) * ring as f64 / (RINGS - 1) as f64;
+            let radius = fraction * radius_px;
+            let positions: Vec<(f64, f64)> = directions
+                .iter()
+                .map(|&(sin, cos)| map.to_image(radius * cos, radius * sin))
+                .collect();
+            let spectra = chosen
+                .iter()
+                .map(|frame| {
+                    let mut buffer = positions
+                        .iter()
+                        .map(|&(x, y)| {
+                            frame
+                                .gray
+                                .sample(x, y)
+                                .map(|v| Complex64::new(v.into(), 0.0))
+                        })
+                        .collect::<Option<Vec<_>>>()?;
+                    fft.process(&mut buffer);
+                    Some(buffer)
+                })
+                .collect::<Option<Vec<_>>>()?;
+            Some(RingPower {
+                radius_px: radius,
+                power: moving_power(&spectra),
+            })
+        })
+        .collect()
+}
+
+/// Mean power per harmonic over the frames' `spectra`, harmonics that hardly change from
+/// frame to frame ([`MOVING_FRACTION`]) filled in from their neighbours.
+fn moving_power(spectra: &[Vec<Complex64>]) -> Vec<f64> {
+    let count = spectra.len() as f64;
+    let scale = 1.0 / (ANGLES * ANGLES) as f64;
+    let mut known = vec![false; ANGLES / 2 + 1];
+    let mut power = vec![0.0; ANGLES / 2 + 1];
+    for m in 1..=ANGLES / 2 {
+        let mean = spectra.iter().map(|s| s[m]).sum::<Complex64>() / count;
+        let total = spectra.iter().map(|s| s[m].norm_sqr()).sum::<f64>() / count;
+        power[m] = total * scale;
+        known[m] = total > 0.0 && total - mean.norm_sqr() >= MOVING_FRACTION * total;
+    }
+    fill_gaps(&mut power, &known);
+    power
+}
+
+/// Replaces the values not `known` by linear interpolation between the nearest known ones
+/// (harmonic 0 is ignored). Zeros would not do: a gap at every k-th harmonic is itself a
+/// lobe at 360°/k.
+fn fill_gaps(power: &mut [f64], known: &[bool]) {
+    let known_at: Vec<usize> = (1..power.len()).filter(|&m| known[m]).collect();
+    for m in 1..power.len() {
+        if known[m] {
+            continue;
+        }
+        let above = known_at.partition_point(|&k| k < m);
+        let below = above.checked_sub(1).map(|i| known_at[i]);
+        power[m] = match (below, known_at.get(above)) {
+            (Some(lo), Some(&hi)) => {
+                let t = (m - lo) as f64 / (hi - lo) as f64;
+                power[lo] + (power[hi] - power[lo]) * t
+            }
+            (Some(lo), None) => power[lo],
+            (None, Some(&hi)) => power[hi],
+            (None, None) => 0.0,
+        };
+    }
+}
+
+/// The ring's angular derivative's autocorrelation, normalised to 1 at lag 0, for lags
+/// 0..=ANGLES/2; `None` when the ring's texture is not above its noise.
+///
+/// The noise floor is read where the pixel grid's finest detail lies (60–90 % of the
+/// pixel Nyquist harmonic πr), where neither texture nor blur leave power, and subtracted;
+/// detail finer than [`CUT_WAVELENGTH_PX`] is tapered off, since differentiating lifts noise.
+fn derivative_autocorrelation(ring: &RingPower, inverse: &dyn Fft<f64>) -> Option<Vec<f64>> {
+    let half = ANGLES / 2;
+    let nyquist = (PI * ring.radius_px).min(half as f64);
+    let band: Vec<f64> = (1..=half)
+        .filter(|&m| (0.6 * nyquist..=0.9 * nyquist).contains(&(m as f64)))
+        .map(|m| ring.power[m])
+        .collect();
+    let floor = super::stats::median(&band).unwrap_or(0.0);
+    let cut = 2.0 * PI * ring.radius_px / CUT_WAVELENGTH_PX;
+    let mut spectrum = vec![Complex64::new(0.0, 0.0); ANGLES];
+    let (mut signal, mut noise) = (0.0, 0.0);
+    for m in (1..=half).take_while(|&m| (m as f64) < cut) {
+        let taper = 0.5 * (1.0 + (PI * m as f64 / cut).cos());
+        signal += (ring.power[m] - floor).max(0.0);
+        noise += floor;
+        let d = (m * m) as f64 * (ring.power[m] - floor).max(0.0) * taper;
+        spectrum[m] = Complex64::new(d, 0.0);
+        spectrum[ANGLES - m] = Complex64::new(d, 0.0);
+    }
+    if !(signal > noise && signal > 1e-9) {
+        return None;
+    }
+    inverse.process(&mut spectrum);
+    let zero = spectrum[0].re;
+    Some(spectrum[..=half].iter().map(|c| c.re / zero).collect())
+}
+
+/// The deepest minimum of `curve` past the first two lags (degrees, depth).
+fn deepest(curve: &[f64]) -> (f64, f64) {
+    let (lag, depth) = curve
+        .iter()
+        .enumerate()
+        .skip(2)
+        .min_by(|a, b| a.1.total_cmp(b.1))
+        .map_or((0, 0.0), |(lag, &depth)| (lag, depth));
+    (lag as f64 * 360.0 / ANGLES as f64, depth)
+}
+
+/// The largest k (2..=16) whose multiples hold [`SYMMETRY_SHARE`] of the rings' power.
+fn symmetry_order(rings: &[RingPower]) -> Option<u32> {
+    let total: f64 = rings.iter().flat_map(|r| &r.power[1..]).sum();
+    (2..=16u32).rev().find(|&k| {
+        let on: f64 = rings
+            .iter()
+            .flat_map(|r| r.power.iter().step_by(k as usize).skip(1))
+            .sum();
+        total > 0.0 && on >= SYMMETRY_SHARE * total
+    })
+}
+
+/// Whether `lag_deg` lies at a k-fold pattern's half period (or a whole period beyond),
+/// where any such pattern has an extremum.
+fn is_half_period(lag_deg: f64, order: u32) -> bool {
+    let half_period = 180.0 / order as f64;
+    (fold(lag_deg, order) - half_period).abs() <= HALF_PERIOD_TOLERANCE * half_period
+}
+
+/// A lag of a k-fold pattern's autocorrelation folded into 0..=180°/k: the curve repeats
+/// every 360°/k and is even, so a blur of b shows at b, 360°/k − b, 360°/k + b, … alike
+/// (an arc beyond half the period is read as its mirror).
+fn fold(lag_deg: f64, order: u32) -> f64 {
+    let period = 360.0 / order as f64;
+    let phase = lag_deg.rem_euclid(period);
+    phase.min(period - phase)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::image::Plane;
+    use crate::engine::rectify::Rectification;
+    use crate::engine::types::EllipseParams;
+    use crate::synth::{Pattern, Renderer, SynthSpec};
+
+    /// The spec's frames as luma-only working frames (colour plays no part here).
+    fn frames(spec: &SynthSpec) -> Vec<Frame> {
+        let renderer = Renderer::new(spec).unwrap();
+        let (w, h) = (spec.width as usize, spec.height as usize);
+        (0..spec.frames)
+            .map(|index| {
+                let (t_s, rgb) = renderer.frame(index);
+                let gray = Plane::from_fn(w, h, |x, y| {
+                    let i = 3 * (y * w + x);
+                    0.299 * rgb[i] as f32 + 0.587 * rgb[i + 1] as f32 + 0.114 * rgb[i + 2] as f32
+                });
+                Frame {
+                    t_s,
+                    chroma: [Plane::new(w, h), Plane::new(w, h)],
+                    gray,
+                }
+            })
+            .collect()
+    }
+
+    /// A 24-frame clip of a random texture.
+    fn spec(rpm: f64, fps: f64, exposure_frac: f64, noise_sigma: f64) -> SynthSpec {
+        SynthSpec {
+            rpm,
+            fps,
+            exposure_frac,
+            noise_sigma,
+            frames: 24,
+            pattern: Pattern::RandomTexture { seed: 3 },
+            ..SynthSpec::default()
+        }
+    }
+
+    /// The blur read with the true outline.
+    fn measure(spec: &SynthSpec) -> Option<MotionBlur> {
+        let truth = spec.ground_truth();
+        let ellipse = EllipseParams {
+            cx: truth.centre_px.0,
+            cy: truth.centre_px.1,
+            a: truth.semi_major_px,
+            b: truth.semi_minor_px,
+            theta: truth.major_axis_rad,
+        };
+        let map = PlaneMap::affine(Rectification::from_ellipse(&ellipse));
+        motion_blur(&frames(spec), &map, spec.radius_px())
+    }
+
+    fn assert_arc(spec: &SynthSpec) {
+        let truth = spec.rpm.abs() * 6.0 / spec.fps * spec.exposure_frac;
+        let blur = measure(spec).expect("an answer");
+        assert!(
+            (blur.arc_deg - truth).abs() <= 0.25 * truth,
+            "true {truth:.1}°: {blur:?}"
+        );
+    }
+
+    #[test]
+    fn sharp_frames_show_no_blur() {
+        for (rpm, fps) in [(30.0, 30.0), (200.0, 60.0), (900.0, 30.0), (1200.0, 60.0)] {
+            let blur = measure(&spec(rpm, fps, 0.0, 0.0)).expect("an answer");
+            assert!(blur.arc_deg < 3.0, "{rpm} RPM: {blur:?}");
+        }
+    }
+
+    #[test]
+    fn reads_a_sixty_degree_arc() {
+        assert_arc(&spec(600.0, 60.0, 1.0, 0.0));
+    }
+
+    #[test]
+    fn reads_short_and_long_arcs() {
+        assert_arc(&spec(200.0, 60.0, 1.0, 0.0));
+        // 150° a frame: a whole-period turn (120° at 1200 RPM) would show the texture at
+        // three orientations only, which hides every third harmonic.
+        assert_arc(&spec(1500.0, 60.0, 0.8, 0.0));
+    }
+
+    #[test]
+    fn reads_a_three_blade_pattern_past_the_sampling_limit() {
+        let blade = |exposure_frac| SynthSpec {
+            pattern: Pattern::Symmetric { arms: 3, seed: 3 },
+            ..spec(1240.0, 60.0, exposure_frac, 0.0)
+        };
+        assert_arc(&blade(0.5));
+        let sharp = measure(&blade(0.0)).expect("an answer");
+        assert!(sharp.arc_deg < 3.0, "{sharp:?}");
+    }
+
+    #[test]
+    fn noise_does_not_break_it() {
+        assert_arc(&spec(600.0, 60.0, 1.0, 4.0));
+        assert_arc(&spec(200.0, 60.0, 1.0, 5.0));
+        let sharp = measure(&spec(300.0, 30.0, 0.0, 5.0)).expect("an answer");
+        assert!(sharp.arc_deg < 3.0, "{sharp:?}");
+    }
+
+    #[test]
+    fn works_on_a_tilted_view() {
+        let tilted = |exposure_frac| SynthSpec {
+            view_tilt_deg: 40.0,
+            tilt_axis_deg: 25.0,
+            ..spec(600.0, 60.0, exposure_frac, 2.0)
+        };
+        assert_arc(&tilted(0.5));
+        let sharp = measure(&tilted(0.0)).expect("an answer");
+        assert!(sharp.arc_deg < 3.0, "{sharp:?}");
+    }
+
+    #[test]
+    fn says_when_it_cannot_tell() {
+        let spec = spec(600.0, 60.0, 1.0, 0.0);
+        let (cx, cy) = spec.centre_px();
+        let map = PlaneMap::affine(Rectification::circle(cx, cy));
+        let flat: Vec<Frame> = frames(&spec)
+            .into_iter()
+            .map(|mut frame| {
+                frame.gray.data.fill(128.0);
+                frame
+            })
+            .collect();
+        assert_eq!(motion_blur(&flat, &map, spec.radius_px()), None);
+        let textured = frames(&spec);
+        assert_eq!(motion_blur(&textured, &map, 12.0), None);
+        assert_eq!(motion_blur(&textured[..2], &map, spec.radius_px()), None);
+    }
+}
