@@ -11,7 +11,7 @@
 //! average away, and they never reach the depth of a blur lobe.
 //!
 //! The ring signals are read from the frames' luma, spectra per frame, and only harmonics that
-//! change from frame to frame count: see [`MOVING_FRACTION`].
+//! change from frame to frame count (static parts do not), see `ring_power`.
 
 use std::f64::consts::PI;
 
@@ -49,7 +49,8 @@ const MIN_RADIUS_PX: f64 = 24.0;
 /// no blur cue lives there (a blurred ring has none).
 const CUT_WAVELENGTH_PX: f64 = 6.0;
 /// A lobe at least this deep (of the central height) is a blur; an ideal one is
-/// [`IDEAL_LOBE`]. Sharp textured frames stay above −0.17 in the tests, blurred ones below −0.22.
+/// [`IDEAL_LOBE`]. In the tests sharp textured frames reach −0.15 at most, blurred ones
+/// (20°–120°, noisy, tilted) −0.34 or deeper.
 const BLUR_LOBE: f64 = -0.2;
 const IDEAL_LOBE: f64 = -0.5;
 /// A k-fold symmetric object's autocorrelation is even and repeats every 360°/k, so it always
@@ -76,7 +77,7 @@ struct RingPower {
 /// frames cannot tell: too few frames or too small an object, too little of it on the
 /// picture, or too little texture above the noise.
 pub fn motion_blur(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Option<MotionBlur> {
-    if !(radius_px >= MIN_RADIUS_PX) {
+    if radius_px.is_nan() || radius_px < MIN_RADIUS_PX {
         return None;
     }
     let rings = ring_power(frames, map, radius_px);
