@@ -5,6 +5,7 @@
 
 pub mod alias;
 pub mod angle;
+pub mod blur;
 pub mod decode;
 pub mod error;
 pub mod estimate;
