@@ -171,12 +171,14 @@ impl OpenRotor {
         let mut sum = [0.0f32; 4];
         for angle in angles {
             let u = at - angle * self.sectors_per_rad;
-            let sector = u.floor();
+            // floor(u) through the integer conversion: without SSE4.1, f64::floor is a call.
+            let truncated = u as i64;
+            let sector = truncated - i64::from((truncated as f64) > u);
             let table = match &self.first {
-                Some(first) if (sector as i64).rem_euclid(self.count) == 0 => first,
+                Some(first) if sector.rem_euclid(self.count) == 0 => first,
                 _ => &self.plain,
             };
-            let texel = table.sample(row, (u - sector) * cols);
+            let texel = table.sample(row, (u - sector as f64) * cols);
             for (s, t) in sum.iter_mut().zip(texel) {
                 *s += t;
             }

@@ -9,14 +9,13 @@
 //! layers behind do not change while the shutter is open.
 
 use std::f64::consts::TAU;
-use std::sync::Mutex;
 
 use super::noise::{
     COLOUR_SALT, HOUSING_SALT, NOISE_SALT, SHAKE_SALT, SplitMix64, fractal, mix64,
     rgb_from_luma_chroma,
 };
 use super::objects::{Rotor, grille_texel, housing_colour, over};
-use super::texture::RgbaTable;
+use super::texture::{RgbaTable, fill_rows_in_parallel};
 use super::{SynthError, SynthSpec, angle_at, frame_time};
 
 /// Smooth random camera translation: three sines per axis with random frequencies (0.6–6 Hz)
@@ -174,19 +173,9 @@ impl Renderer {
         let noise = SplitMix64::new(mix64(spec.background_seed ^ NOISE_SALT) ^ index as u64);
         let row_len = spec.width as usize * 3;
         let mut rgb = vec![0u8; row_len * spec.height as usize];
-        let rows = Mutex::new(rgb.chunks_mut(row_len).enumerate());
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-        std::thread::scope(|scope| {
-            for _ in 0..threads.min(spec.height as usize) {
-                scope.spawn(|| {
-                    loop {
-                        let next = rows.lock().expect("no row panics").next();
-                        let Some((y, row)) = next else { break };
-                        let noise = noise.skipped((y * row_len) as u64);
-                        self.render_row(y as u32, t, global.as_ref(), noise, row);
-                    }
-                });
-            }
+        fill_rows_in_parallel(&mut rgb, row_len, |y, row| {
+            let noise = noise.skipped((y * row_len) as u64);
+            self.render_row(y as u32, t, global.as_ref(), noise, row);
         });
         (t, rgb)
     }

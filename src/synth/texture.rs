@@ -1,6 +1,32 @@
 //! Precomputed pictures sampled bilinearly: Cartesian ones for the background, the static
 //! parts and the textured disc, polar ones (one blade pitch wide) for blades and spokes.
 
+use std::sync::Mutex;
+
+/// Calls `fill(j, row)` for every row `j` of `data` (rows of `row_len` items) on all cores.
+/// Rows are handed out one at a time, so uneven rows (the rotor's, the picture's middle)
+/// still share the work evenly; each row's result depends only on `j`.
+pub(super) fn fill_rows_in_parallel<T: Send>(
+    data: &mut [T],
+    row_len: usize,
+    fill: impl Fn(usize, &mut [T]) + Sync,
+) {
+    let count = data.len().div_ceil(row_len);
+    let rows = Mutex::new(data.chunks_mut(row_len).enumerate());
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    std::thread::scope(|scope| {
+        for _ in 0..threads.min(count) {
+            scope.spawn(|| {
+                loop {
+                    let next = rows.lock().expect("no row panics").next();
+                    let Some((j, row)) = next else { break };
+                    fill(j, row);
+                }
+            });
+        }
+    });
+}
+
 /// A precomputed RGBA image (alpha premultiplied where it matters) sampled bilinearly.
 pub(super) struct RgbaTable {
     width: usize,
@@ -16,14 +42,14 @@ impl RgbaTable {
         width: usize,
         height: usize,
         origin: (f64, f64),
-        texel: impl Fn(f64, f64) -> [f32; 4],
+        texel: impl Fn(f64, f64) -> [f32; 4] + Sync,
     ) -> Self {
-        let mut data = Vec::with_capacity(width * height);
-        for j in 0..height {
-            for i in 0..width {
-                data.push(texel(i as f64 - origin.0, j as f64 - origin.1));
+        let mut data = vec![[0.0; 4]; width * height];
+        fill_rows_in_parallel(&mut data, width, |j, row| {
+            for (i, out) in row.iter_mut().enumerate() {
+                *out = texel(i as f64 - origin.0, j as f64 - origin.1);
             }
-        }
+        });
         Self {
             width,
             height,
@@ -37,7 +63,7 @@ impl RgbaTable {
         width: usize,
         height: usize,
         origin: (f64, f64),
-        colour: impl Fn(f64, f64) -> [f32; 3],
+        colour: impl Fn(f64, f64) -> [f32; 3] + Sync,
     ) -> Self {
         Self::build(width, height, origin, |x, y| {
             let [r, g, b] = colour(x, y);
@@ -100,14 +126,14 @@ impl PolarTable {
         rows: usize,
         cols: usize,
         period: f64,
-        texel: impl Fn(f64, f64) -> [f32; 4],
+        texel: impl Fn(f64, f64) -> [f32; 4] + Sync,
     ) -> Self {
-        let mut data = Vec::with_capacity(rows * cols);
-        for i in 0..rows {
-            for j in 0..cols {
-                data.push(texel(i as f64, (j as f64 / cols as f64 - 0.5) * period));
+        let mut data = vec![[0.0; 4]; rows * cols];
+        fill_rows_in_parallel(&mut data, cols, |i, row| {
+            for (j, out) in row.iter_mut().enumerate() {
+                *out = texel(i as f64, (j as f64 / cols as f64 - 0.5) * period);
             }
-        }
+        });
         Self { rows, cols, data }
     }
 
