@@ -74,7 +74,8 @@ pub struct SynthSpec {
     pub pattern: Pattern,
     /// Standard deviation of the sensor noise added to each channel, grey levels.
     pub noise_sigma: f64,
-    /// Shutter open time as a fraction of the frame interval (0 = no motion blur).
+    /// Shutter open time as a fraction of the frame interval (0 = no motion blur); with a
+    /// rolling shutter each row is open this long around its own time.
     pub exposure_frac: f64,
     /// Amplitude of the camera shake: a smooth random translation of the whole picture.
     pub shake_px: f64,
@@ -212,6 +213,34 @@ impl SynthSpec {
         if !(self.centre_offset.0.is_finite() && self.centre_offset.1.is_finite()) {
             return fail("centre_offset must be finite".into());
         }
+        self.validate_objects()?;
+        if !(self.noise_sigma >= 0.0 && self.noise_sigma <= 100.0) {
+            return fail(format!(
+                "noise sigma {} must lie in 0..=100",
+                self.noise_sigma
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.exposure_frac) {
+            return fail(format!("exposure {} must lie in 0..=1", self.exposure_frac));
+        }
+        if !(self.shake_px >= 0.0 && self.shake_px <= 0.25 * self.width.min(self.height) as f64) {
+            return fail(format!(
+                "shake {} px must lie between 0 and a quarter of the picture",
+                self.shake_px
+            ));
+        }
+        if !(0.0..=MAX_TIMESTAMP_JITTER_FRAC).contains(&self.timestamp_jitter_frac) {
+            return fail(format!(
+                "timestamp jitter {} must lie in 0..={MAX_TIMESTAMP_JITTER_FRAC}",
+                self.timestamp_jitter_frac
+            ));
+        }
+        Ok(())
+    }
+
+    /// The checks of what is in the scene and how the camera reads it out.
+    fn validate_objects(&self) -> Result<(), SynthError> {
+        let fail = |message: String| Err(SynthError::InvalidSpec(message));
         if let Some(arms) = self.pattern.arm_count()
             && !(1..=self.pattern.max_count()).contains(&arms)
         {
@@ -232,27 +261,6 @@ impl SynthSpec {
             return fail(format!(
                 "rolling-shutter readout {} s must lie in 0..=1",
                 self.readout_s
-            ));
-        }
-        if !(self.noise_sigma >= 0.0 && self.noise_sigma <= 100.0) {
-            return fail(format!(
-                "noise sigma {} must lie in 0..=100",
-                self.noise_sigma
-            ));
-        }
-        if !(0.0..=1.0).contains(&self.exposure_frac) {
-            return fail(format!("exposure {} must lie in 0..=1", self.exposure_frac));
-        }
-        if !(self.shake_px >= 0.0 && self.shake_px <= 0.25 * self.width.min(self.height) as f64) {
-            return fail(format!(
-                "shake {} px must lie between 0 and a quarter of the picture",
-                self.shake_px
-            ));
-        }
-        if !(0.0..=MAX_TIMESTAMP_JITTER_FRAC).contains(&self.timestamp_jitter_frac) {
-            return fail(format!(
-                "timestamp jitter {} must lie in 0..={MAX_TIMESTAMP_JITTER_FRAC}",
-                self.timestamp_jitter_frac
             ));
         }
         Ok(())
@@ -443,5 +451,26 @@ mod tests {
         };
         assert!(jittery.validate().is_err());
         assert!(SynthSpec::default().validate().is_ok());
+        let invalid = [
+            SynthSpec {
+                pattern: Pattern::parse("fan:13", 1).unwrap(),
+                ..SynthSpec::default()
+            },
+            SynthSpec {
+                pattern: Pattern::parse("spokes:0", 1).unwrap(),
+                ..SynthSpec::default()
+            },
+            SynthSpec {
+                grille: Some(Grille::Rings { count: 0 }),
+                ..SynthSpec::default()
+            },
+            SynthSpec {
+                readout_s: -0.01,
+                ..SynthSpec::default()
+            },
+        ];
+        for spec in invalid {
+            assert!(spec.validate().is_err(), "{spec:?} passed");
+        }
     }
 }

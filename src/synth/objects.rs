@@ -95,13 +95,12 @@ impl Rotor {
     /// `side`: the Cartesian table's width and height, centred on the rotation centre.
     pub(super) fn new(pattern: Pattern, radius: f64, side: usize) -> Self {
         let half = (side - 1) as f64 / 2.0;
-        match pattern {
-            Pattern::Fan { .. } | Pattern::Spokes { .. } => {
-                Self::Open(OpenRotor::new(pattern, radius))
-            }
-            _ => Self::Disc(RgbaTable::opaque(side, side, (half, half), |u, v| {
+        if pattern.is_opaque_disc() {
+            Self::Disc(RgbaTable::opaque(side, side, (half, half), |u, v| {
                 pattern_colour(pattern, radius, u, v)
-            })),
+            }))
+        } else {
+            Self::Open(OpenRotor::new(pattern, radius))
         }
     }
 }
