@@ -92,7 +92,8 @@ pub struct SynthSpec {
     /// between blades or spokes is static texture rather than the scene's background.
     pub housing: bool,
     /// Rolling shutter: the rows are exposed top to bottom over this time, seconds; the middle
-    /// of the picture at the frame time (see [`row_time`]). 0 = a global shutter.
+    /// of the picture at the frame time (see [`row_time`]). 0 = a global shutter. The
+    /// motion blur and the camera shake follow each row's own time.
     pub readout_s: f64,
 }
 
