@@ -4,9 +4,10 @@
 
 use spinrate::cli::estimate::{builtin_engine, measure_offline};
 use spinrate::engine::{
-    CandidateOrigin, Flag, MeasureOptions, Measurement, Method, RpmRange, Status, TimeWindow,
+    CandidateOrigin, DecidedBy, Flag, MeasureOptions, Measurement, Method, RpmRange, Status,
+    TimeWindow,
 };
-use spinrate::synth::{Pattern, SynthSpec, rpm_at, write_clip};
+use spinrate::synth::{BladeWidth, Pattern, SynthSpec, rpm_at, write_clip};
 
 fn measure(spec: &SynthSpec, options: &MeasureOptions) -> Measurement {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -203,26 +204,62 @@ fn a_window_measures_the_speed_inside_it_while_the_object_coasts() {
 }
 
 #[test]
-fn a_symmetric_object_is_ambiguous_with_the_truth_among_candidates() {
+fn a_symmetric_object_well_inside_the_sampling_limit_is_settled_by_the_frames() {
+    // 20°/frame of a 3-fold object: every other speed giving these frames turns at least
+    // 100°/frame the other way.
     let spec = SynthSpec {
         pattern: Pattern::Symmetric { arms: 3, seed: 3 },
         ..base(100.0)
     };
     let truth = true_rpm(&spec, None);
     let m = measure(&spec, &MeasureOptions::default());
-    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    assert_eq!(m.status, Status::Ok, "{m:?}");
+    assert_eq!(m.decided_by, Some(DecidedBy::Frames));
     assert!(m.flags.contains(&Flag::SymmetricObject), "{:?}", m.flags);
+    assert!(relative_error(&m, truth) < 0.001, "{m:?}");
+    // The look-alike speeds are listed: 100 − 600 = −500 and 100 + 600 = 700 RPM.
+    assert_truth_among_candidates(&m, 500.0);
+    assert_truth_among_candidates(&m, 700.0);
+}
+
+#[test]
+fn a_symmetric_object_near_its_sampling_limit_is_ambiguous_until_a_hint_decides() {
+    // 50°/frame of a 3-fold object (250 RPM): −70°/frame (350 RPM the other way) gives the
+    // same frames.
+    let spec = SynthSpec {
+        pattern: Pattern::Symmetric { arms: 3, seed: 3 },
+        ..base(250.0)
+    };
+    let truth = true_rpm(&spec, None);
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    assert_eq!(m.decided_by, None);
     assert_truth_among_candidates(&m, truth);
-    // A hint that names the range picks the right one.
+    assert_truth_among_candidates(&m, 350.0);
+    // A range that holds only the truth decides.
     let hinted = measure(
         &spec,
         &MeasureOptions {
-            expected_rpm: Some(RpmRange::new(60.0, 180.0).unwrap()),
+            expected_rpm: Some(RpmRange::new(200.0, 300.0).unwrap()),
             ..MeasureOptions::default()
         },
     );
     assert_eq!(hinted.status, Status::Ok, "{hinted:?}");
-    assert!(relative_error(&hinted, truth) < 0.005);
+    assert_eq!(hinted.decided_by, Some(DecidedBy::ExpectedRpm));
+    assert!(relative_error(&hinted, truth) < 0.001, "{hinted:?}");
+    // A range far past the sampling limit picks the alias it holds, never fails.
+    let fast = measure(
+        &spec,
+        &MeasureOptions {
+            expected_rpm: Some(RpmRange::new(1400.0, 1500.0).unwrap()),
+            ..MeasureOptions::default()
+        },
+    );
+    assert_eq!(fast.status, Status::Ok, "{fast:?}");
+    assert!(
+        (fast.rpm.unwrap() - 1450.0).abs() < 0.001 * 1450.0,
+        "{fast:?}"
+    );
 }
 
 #[test]
@@ -322,4 +359,79 @@ fn a_still_object_is_not_given_a_speed() {
         m.status == Status::Failed || m.flags.contains(&Flag::NoRotation),
         "{m:?}"
     );
+}
+
+fn fan(blades: u32, blade_width: BladeWidth, translucent: bool, marked: bool) -> Pattern {
+    Pattern::Fan {
+        blades,
+        seed: 11,
+        blade_width,
+        translucent,
+        marked,
+    }
+}
+
+/// An open rotor: the static background shows between the blades.
+fn rotor(pattern: Pattern, rpm: f64, fps: f64, frames: usize) -> SynthSpec {
+    SynthSpec {
+        fps,
+        frames,
+        pattern,
+        ..base(rpm)
+    }
+}
+
+#[test]
+fn open_fans_filmed_in_step_with_their_blades_are_located_and_measured() {
+    // 40°/frame of a 3-blade fan: the blades stand in only three places across the frames.
+    // The marked blade tells the blades apart, so the answer is the one speed.
+    let marked = rotor(fan(3, BladeWidth::Normal, false, true), 400.0, 60.0, 60);
+    let m = measure(&marked, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ok, "{m:?}");
+    assert!(relative_error(&m, 400.0) < 0.002, "{m:?}");
+    // Five identical blades at 18°/frame: the next look-alike speed turns 54°/frame the
+    // other way, so the frames settle it.
+    let five = rotor(fan(5, BladeWidth::Normal, false, false), 180.0, 60.0, 90);
+    let m = measure(&five, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ok, "{m:?}");
+    assert_eq!(m.decided_by, Some(DecidedBy::Frames));
+    assert!(relative_error(&m, 180.0) < 0.002, "{m:?}");
+    assert_truth_among_candidates(&m, 540.0);
+}
+
+#[test]
+fn a_thin_propeller_at_a_high_frame_rate_is_measured() {
+    // 2400 RPM at 240 fps: 60°/frame of a 2-blade propeller; the next look-alike turns
+    // 120°/frame the other way (4800 RPM).
+    let spec = rotor(fan(2, BladeWidth::Thin, false, false), 2400.0, 240.0, 240);
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ok, "{m:?}");
+    assert!(relative_error(&m, 2400.0) < 0.002, "{m:?}");
+    assert_truth_among_candidates(&m, 4800.0);
+}
+
+#[test]
+fn a_translucent_fan_over_a_housing_is_ambiguous_until_hints_decide() {
+    // 48°/frame of a 4-blade fan (240 RPM at 30 fps) gives the frames of 42°/frame
+    // backwards (210 RPM): no cue in the frames tells them apart.
+    let spec = SynthSpec {
+        housing: true,
+        ..rotor(fan(4, BladeWidth::Normal, true, false), 240.0, 30.0, 45)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    assert!(m.flags.contains(&Flag::SymmetricObject), "{:?}", m.flags);
+    assert_truth_among_candidates(&m, 240.0);
+    assert_truth_among_candidates(&m, 210.0);
+    let hinted = measure(
+        &spec,
+        &MeasureOptions {
+            blade_count: Some(4),
+            expected_rpm: Some(RpmRange::new(220.0, 500.0).unwrap()),
+            ..MeasureOptions::default()
+        },
+    );
+    assert_eq!(hinted.status, Status::Ok, "{hinted:?}");
+    assert_eq!(hinted.decided_by, Some(DecidedBy::ExpectedRpm));
+    assert!(relative_error(&hinted, 240.0) < 0.002, "{hinted:?}");
 }

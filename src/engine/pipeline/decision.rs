@@ -19,8 +19,11 @@ use crate::engine::types::{
 };
 
 /// The frames settle the slowest rung when its step is below this fraction of a fold: the
-/// next rung then turns more than twice as far per frame the other way.
-const DETERMINED_FOLD_FRACTION: f64 = 0.32;
+/// next rung then turns at least 1.86 times as far per frame the other way.
+const DETERMINED_FOLD_FRACTION: f64 = 0.35;
+/// Hypotheses this close in score to the best are weighed as its possible look-alikes when
+/// the symmetry is read from their spacing.
+const LOOK_ALIKE_MARGIN: f64 = 3.0 * AMBIGUITY_MARGIN;
 /// The ladder reaches this many turns per frame at least, and this speed at least: the
 /// fastest speeds a phone user films (drills, model propellers) within a few times the
 /// frame rate.
@@ -37,6 +40,9 @@ pub(super) struct Decision {
     /// The answer's speed minus the chosen hypothesis's (deg/s): a whole number of folds
     /// per frame when the answer is an alias of what the frames show.
     pub alias_offset_deg_s: f64,
+    /// The period (degrees) within which the frames cannot tell turns apart: the symmetry
+    /// the decision settled on (picture, look-alikes or the blade count).
+    pub fold_deg: f64,
     pub status: Status,
     pub decided_by: Option<DecidedBy>,
     pub candidates: Vec<Candidate>,
@@ -94,12 +100,12 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
         return Decision::failed(flags, notes);
     };
     let dt = cues.frame_interval;
-    let close: Vec<&Hypothesis> = pool
+    let look_alikes: Vec<&Hypothesis> = pool
         .iter()
         .copied()
-        .filter(|h| !std::ptr::eq(*h, chosen) && h.score >= chosen.score - AMBIGUITY_MARGIN)
+        .filter(|h| !std::ptr::eq(*h, chosen) && h.score >= chosen.score - LOOK_ALIKE_MARGIN)
         .collect();
-    let (fold_deg, fold_source) = ladder_fold(polar, chosen, &close, cues);
+    let (fold_deg, fold_source) = ladder_fold(polar, chosen, &look_alikes, cues);
     let colour_breaks = cues.coloured && polar.symmetry_full < polar.symmetry_gray;
     symmetry_note(
         polar,
@@ -177,6 +183,7 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
     Decision {
         chosen: Some(chosen.clone()),
         alias_offset_deg_s: answer.rate_deg_s - chosen.model.omega,
+        fold_deg,
         status,
         decided_by,
         candidates: rungs.iter().map(Rung::candidate).collect(),
@@ -190,6 +197,7 @@ impl Decision {
         Self {
             chosen: None,
             alias_offset_deg_s: 0.0,
+            fold_deg: 360.0,
             status: Status::Failed,
             decided_by: None,
             candidates: Vec::new(),
@@ -232,7 +240,7 @@ enum FoldSource {
 fn ladder_fold(
     polar: &PolarOutcome,
     chosen: &Hypothesis,
-    close: &[&Hypothesis],
+    look_alikes: &[&Hypothesis],
     cues: &Cues<'_>,
 ) -> (f64, FoldSource) {
     if let Some(k) = cues.options.blade_count {
@@ -246,7 +254,7 @@ fn ladder_fold(
         polar.symmetry_gray
     }
     .max(1);
-    let offsets: Vec<f64> = close
+    let offsets: Vec<f64> = look_alikes
         .iter()
         .map(|h| (h.model.omega - chosen.model.omega) * cues.frame_interval)
         .collect();

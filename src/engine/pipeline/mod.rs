@@ -26,6 +26,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
+use super::blur::motion_blur;
 use super::decode::{self, DecodeRequest, DecodedClip};
 use super::error::EngineError;
 use super::estimate::{CorrelationCache, solve_angles, window_rate};
@@ -33,7 +34,7 @@ use super::homography::{PlaneRotation, plane_rotation};
 use super::locate::{SweptRegion, swept_region};
 use super::rectify::Rectification;
 use super::track::Tracker;
-use super::types::{EllipseParams, Flag, MeasureOptions, Measurement, Method, Status};
+use super::types::{DecidedBy, EllipseParams, Flag, MeasureOptions, Measurement, Method, Status};
 use geometry::{ChosenGeometry, choose_geometry};
 use polar_pass::{PolarOutcome, run_polar};
 use timeline::Timeline;
@@ -75,6 +76,13 @@ const SYMMETRY_THRESHOLD: f64 = 0.75;
 const REPEAT_TOLERANCE: f64 = 0.025;
 /// Two hypotheses closer than this in mean correlation cannot be told apart.
 const AMBIGUITY_MARGIN: f64 = 0.04;
+/// The motion-blur arc counts when the frames show it this clearly, or when it is at least
+/// [`MIN_BLUR_ARC_DEG`] at [`MIN_LONG_BLUR_CONFIDENCE`]: on real phone clips with a 1/15000 s
+/// shutter (no blur at all), card edges and compression read as arcs of up to 12° at
+/// confidence 0.4–0.57, which must not rule out a slow speed.
+const MIN_BLUR_CONFIDENCE: f64 = 0.9;
+const MIN_BLUR_ARC_DEG: f64 = 20.0;
+const MIN_LONG_BLUR_CONFIDENCE: f64 = 0.35;
 /// Outlines rounder than this (a view within ~30° of the axis) are also tried as circles
 /// when the window holds less than a turn.
 const FACE_ON_RATIO: f64 = 0.85;
@@ -256,11 +264,24 @@ impl Engine {
             colour::chroma_spread(middle, &g.map, radius, POLAR_RING)
         });
         tracing::debug!(chroma_spread, "object colour");
+        let blur = timings.time("blur", || {
+            let g = geometry.as_ref()?;
+            let blur = motion_blur(
+                timeline.window_frames(),
+                &g.map,
+                g.map.plane_radius(&g.outline),
+            );
+            tracing::debug!(?blur, "motion blur");
+            blur.filter(|b| {
+                b.confidence >= MIN_BLUR_CONFIDENCE
+                    || (b.arc_deg >= MIN_BLUR_ARC_DEG && b.confidence >= MIN_LONG_BLUR_CONFIDENCE)
+            })
+        });
         let decision = polar.as_ref().map(|p| {
             let cues = decision::Cues {
                 tracks: tracks_rate,
                 frame_interval: timeline.frame_interval,
-                blur_arc_deg: None,
+                blur_arc_deg: blur.map(|b| b.arc_deg),
                 coloured: colour::is_coloured(chroma_spread),
                 options,
             };
@@ -274,7 +295,14 @@ impl Engine {
             Some((rate + d.alias_offset_deg_s, error))
         });
         let period = methods::self_similarity(&timeline, object);
-        let fold_deg = polar.as_ref().map(|p| p.fold_deg).unwrap_or(360.0);
+        // The symmetry the decision settled on (the picture's, its look-alikes' or the
+        // blade count's); the polar pass's own where it made none.
+        let fold_deg = decision
+            .as_ref()
+            .filter(|d| d.chosen.is_some())
+            .map(|d| d.fold_deg)
+            .or(polar.as_ref().map(|p| p.fold_deg))
+            .unwrap_or(360.0);
         let ran_tracks = tracks.is_some();
         let method_estimates = vec![
             methods::tracks_estimate(
@@ -308,7 +336,9 @@ impl Engine {
         if let (Some(rate), Some(cache)) = (answer.rate_deg_s, cache.as_mut())
             && options.method != Method::Tracks
         {
-            series = series::angle_series(cache, &timeline, rate, fold_deg);
+            // Followed within the polar pass's own fold, as the hypotheses were.
+            let polar_fold = polar.as_ref().map_or(360.0, |p| p.fold_deg);
+            series = series::angle_series(cache, &timeline, rate, polar_fold);
         } else if let Some(r) = tracks_rate {
             series.fit = Some((0.0, r.rate_deg_s));
         }
@@ -318,8 +348,20 @@ impl Engine {
             flags.push(Flag::SpeedChanging);
         }
 
-        let symmetry = polar.as_ref().map(|p| p.symmetry_gray).unwrap_or(1);
+        let symmetry = polar
+            .as_ref()
+            .map_or(1, |p| p.symmetry_gray)
+            .max((360.0 / fold_deg).round() as u32);
+        // A speed a hint or the blur picked off the ladder gives the same pictures as the
+        // one the frames show: their repeat cannot judge it.
+        let picked_off_the_frames = decision.as_ref().is_some_and(|d| {
+            matches!(
+                d.decided_by,
+                Some(DecidedBy::ExpectedRpm | DecidedBy::MotionBlur)
+            )
+        });
         if let (Some(value), Some(repeat), Status::Ok) = (answer.rpm, &period, answer.status)
+            && !picked_off_the_frames
             && let Some(unexplained) =
                 crosscheck::check_repeat(value, repeat, &series.points, symmetry)
         {
