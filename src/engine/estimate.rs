@@ -7,7 +7,9 @@ use std::ops::Range;
 
 use nalgebra::{DMatrix, DVector};
 
-use super::polar::{Channels, Peak, PolarCorrelator, PolarSpectra, peak_near, peaks};
+use super::polar::{
+    Channels, Peak, PolarCorrelator, PolarSpectra, degrees_per_bin, peak_near, peaks,
+};
 use super::stats::{median, poly_fit};
 use super::types::ProfilePoint;
 
@@ -56,6 +58,27 @@ impl<'a> CorrelationCache<'a> {
             correlator.correlate(&spectra[from], &spectra[to])
         });
         self.cache.extend(missing.into_iter().zip(correlations));
+    }
+
+    /// How well colour alone agrees with a hypothesis: the mean colour correlation of (up to
+    /// [`COLOUR_PAIRS`] of) its pairs at the rotation the hypothesis gives them. Grey
+    /// look-alikes of a marked object agree equally in luma, but only the true one in colour.
+    pub fn colour_agreement(&self, hypothesis: &Hypothesis) -> f64 {
+        let pairs = &hypothesis.pairs;
+        if pairs.is_empty() {
+            return 0.0;
+        }
+        let stride = pairs.len().div_ceil(COLOUR_PAIRS);
+        let chosen: Vec<&PairRotation> = pairs.iter().step_by(stride).collect();
+        let (correlator, spectra) = (self.correlator, self.spectra);
+        let scores = super::parallel::map(&chosen, |p| {
+            let correlation =
+                correlator.correlate_channels(&spectra[p.from], &spectra[p.to], Channels::Colour);
+            let per_bin = degrees_per_bin(correlation.len());
+            let index = (p.degrees / per_bin).round() as i64;
+            correlation[index.rem_euclid(correlation.len() as i64) as usize]
+        });
+        scores.iter().sum::<f64>() / scores.len() as f64
     }
 
     /// One frame's correlation with itself over `channels` (not kept: symmetry asks once).
@@ -111,6 +134,9 @@ fn lag_schedule(frames: usize) -> Vec<usize> {
     lags.retain(|l| *l < frames);
     lags
 }
+
+/// Pairs a colour agreement is judged on at most.
+const COLOUR_PAIRS: usize = 32;
 
 /// Smallest correlation that counts as the pattern seen again.
 const MIN_PAIR_SCORE: f64 = 0.2;

@@ -42,6 +42,9 @@ pub enum Channels {
     Luma,
     /// Luma and colour.
     All,
+    /// Colour alone: what tells apart the arms of an object whose grey picture is symmetric
+    /// (a marked blade, a coloured marker).
+    Colour,
 }
 
 /// One frame's rings as spectra, weighted and ready to correlate.
@@ -93,6 +96,7 @@ impl PolarSpectra {
         match channels {
             Channels::Luma => self.energy[0],
             Channels::All => self.energy[1],
+            Channels::Colour => self.energy[1] - self.energy[0],
         }
     }
 }
@@ -325,7 +329,8 @@ impl PolarCorrelator {
         let half = n / 2;
         let mut cross = vec![Complex32::new(0.0, 0.0); half + 1];
         for (index, (sa, sb)) in a.spectra.iter().zip(&b.spectra).enumerate() {
-            if channels == Channels::Luma && index % 3 != 0 {
+            let luma = index % 3 == 0;
+            if (channels == Channels::Luma && !luma) || (channels == Channels::Colour && luma) {
                 continue;
             }
             for ((c, x), y) in cross.iter_mut().zip(sa).zip(sb) {

@@ -22,7 +22,8 @@ use crate::engine::types::{
 /// next rung then turns at least 1.86 times as far per frame the other way.
 const DETERMINED_FOLD_FRACTION: f64 = 0.35;
 /// Hypotheses this close in score to the best are weighed as its possible look-alikes when
-/// the symmetry is read from their spacing.
+/// the symmetry is read from their spacing: following a turned copy from a rougher start
+/// scores a little lower.
 const LOOK_ALIKE_MARGIN: f64 = 3.0 * AMBIGUITY_MARGIN;
 /// The ladder reaches this many turns per frame at least, and this speed at least: the
 /// fastest speeds a phone user films (drills, model propellers) within a few times the
@@ -31,6 +32,8 @@ const LADDER_TURNS_PER_FRAME: f64 = 1.5;
 const LADDER_MIN_RPM: f64 = 3000.0;
 /// A hypothesis this close (degrees per frame, modulo the fold) to a rung is that rung.
 const SAME_RUNG_DEG: f64 = 3.0;
+/// Colour must agree this much better with one of equally good hypotheses to pick it.
+const COLOUR_MARGIN: f64 = 0.15;
 /// Slack on the motion-blur arc: the arc is measured to about a quarter.
 const BLUR_SLACK: f64 = 0.3;
 
@@ -58,6 +61,11 @@ pub(super) struct Cues<'a> {
     pub blur_arc_deg: Option<f64>,
     /// Whether the object carries colour that could tell its grey look-alikes apart.
     pub coloured: bool,
+    /// Whether the motion was followed too weakly for the frames alone to settle a speed.
+    pub low_texture: bool,
+    /// How well colour alone agrees with a hypothesis (see
+    /// [`crate::engine::estimate::CorrelationCache::colour_agreement`]).
+    pub colour_agreement: &'a dyn Fn(&Hypothesis) -> f64,
     pub options: &'a MeasureOptions,
 }
 
@@ -99,12 +107,32 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
     let Some(chosen) = choose_hypothesis(&pool, cues.tracks) else {
         return Decision::failed(flags, notes);
     };
+    let (chosen, by_colour) = colour_tie_break(chosen, &pool, cues);
+    if by_colour {
+        notes.push("colour on the object tells its look-alike positions apart".into());
+    }
     let dt = cues.frame_interval;
-    let look_alikes: Vec<&Hypothesis> = pool
-        .iter()
-        .copied()
-        .filter(|h| !std::ptr::eq(*h, chosen) && h.score >= chosen.score - LOOK_ALIKE_MARGIN)
-        .collect();
+    // Equally good hypotheses a whole number of folds apart are the object's look-alikes,
+    // unless colour tells them apart.
+    let chosen_colour = cues.coloured.then(|| (cues.colour_agreement)(chosen));
+    let colour_alike = |h: &Hypothesis| {
+        chosen_colour.is_none_or(|c| c - (cues.colour_agreement)(h) < COLOUR_MARGIN)
+    };
+    let candidates_within = |margin: f64| -> Vec<&Hypothesis> {
+        pool.iter()
+            .copied()
+            .filter(|h| {
+                !std::ptr::eq(*h, chosen) && h.score >= chosen.score - margin && colour_alike(h)
+            })
+            .collect()
+    };
+    // A tie proves the frames cannot tell a copy apart; the near-ties then fill in the
+    // other copies.
+    let look_alikes = if candidates_within(AMBIGUITY_MARGIN).is_empty() {
+        Vec::new()
+    } else {
+        candidates_within(LOOK_ALIKE_MARGIN)
+    };
     let (fold_deg, fold_source) = ladder_fold(polar, chosen, &look_alikes, cues);
     let colour_breaks = cues.coloured && polar.symmetry_full < polar.symmetry_gray;
     symmetry_note(
@@ -125,9 +153,10 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
         .copied()
         .filter(|h| !on_ladder(h) && (rpm_of(h) - rpm_of(chosen)).abs() > 0.03 * rpm_of(chosen))
         .collect();
-    let close_rivals = rivals
-        .iter()
-        .any(|h| h.score >= chosen.score - AMBIGUITY_MARGIN);
+    let close_rivals = !by_colour
+        && rivals
+            .iter()
+            .any(|h| h.score >= chosen.score - AMBIGUITY_MARGIN);
     let max_rpm = (LADDER_TURNS_PER_FRAME * 60.0 / dt)
         .max(LADDER_MIN_RPM)
         .max(cues.options.expected_rpm.map_or(0.0, |r| r.hi));
@@ -162,7 +191,8 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
             .then(a.rival.cmp(&b.rival))
             .then(a.rate_deg_s.abs().total_cmp(&b.rate_deg_s.abs()))
     });
-    let settled = settle(&mut rungs, cues, close_rivals || near_limit || past_limit);
+    let in_doubt = close_rivals || near_limit || past_limit || cues.low_texture;
+    let settled = settle(&mut rungs, cues, in_doubt);
     let (status, decided_by) = match settled {
         Settled::Hint(by) | Settled::Physics(by) => (Status::Ok, Some(by)),
         Settled::Frames if fold_source == FoldSource::Hint => {
@@ -204,6 +234,37 @@ impl Decision {
             flags,
             notes,
         }
+    }
+}
+
+/// Among hypotheses that correlate equally well, the one colour alone agrees with clearly
+/// best (a marked blade, a coloured marker), with whether colour decided.
+fn colour_tie_break<'h>(
+    chosen: &'h Hypothesis,
+    pool: &[&'h Hypothesis],
+    cues: &Cues<'_>,
+) -> (&'h Hypothesis, bool) {
+    let tied: Vec<&Hypothesis> = pool
+        .iter()
+        .copied()
+        .filter(|h| h.score >= chosen.score - AMBIGUITY_MARGIN)
+        .collect();
+    if !cues.coloured || tied.len() < 2 {
+        return (chosen, false);
+    }
+    let mut agreements: Vec<(f64, &Hypothesis)> = tied
+        .iter()
+        .map(|h| ((cues.colour_agreement)(h), *h))
+        .collect();
+    agreements.sort_by(|a, b| b.0.total_cmp(&a.0));
+    tracing::debug!(
+        agreements = ?agreements.iter().map(|(a, h)| (h.model.omega / 6.0, *a)).collect::<Vec<_>>(),
+        "colour agreement"
+    );
+    if agreements[0].0 - agreements[1].0 >= COLOUR_MARGIN {
+        (agreements[0].1, true)
+    } else {
+        (chosen, false)
     }
 }
 

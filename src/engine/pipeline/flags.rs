@@ -19,6 +19,12 @@ pub(super) struct Evidence<'a> {
     pub rpm_uncertainty: Option<f64>,
 }
 
+/// Whether the object shows too little texture, or its motion is followed too weakly, for
+/// its frames to be trusted on their own.
+pub(super) fn low_texture(swept: Option<&SweptRegion>, polar_lag1_score: Option<f64>) -> bool {
+    swept.is_none_or(|s| s.contrast < 2.0) || polar_lag1_score.is_some_and(|s| s < 0.3)
+}
+
 /// The flags the evidence raises.
 pub(super) fn quality_flags(e: &Evidence<'_>) -> Vec<Flag> {
     let mut flags = Vec::new();
@@ -28,7 +34,7 @@ pub(super) fn quality_flags(e: &Evidence<'_>) -> Vec<Flag> {
     if e.tracks_kept.is_some_and(|kept| kept < 5) {
         flags.push(Flag::TooFewReliablePoints);
     }
-    if e.swept.is_none_or(|s| s.contrast < 2.0) || e.polar_lag1_score.is_some_and(|s| s < 0.3) {
+    if low_texture(e.swept, e.polar_lag1_score) {
         flags.push(Flag::LowTexture);
     }
     if let Some(p) = e.polar_rate.map(f64::abs) {

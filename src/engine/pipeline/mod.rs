@@ -29,7 +29,7 @@ use std::time::Instant;
 use super::blur::motion_blur;
 use super::decode::{self, DecodeRequest, DecodedClip};
 use super::error::EngineError;
-use super::estimate::{CorrelationCache, solve_angles, window_rate};
+use super::estimate::{CorrelationCache, Hypothesis, solve_angles, window_rate};
 use super::homography::{PlaneRotation, plane_rotation};
 use super::locate::{SweptRegion, swept_region};
 use super::rectify::Rectification;
@@ -112,6 +112,13 @@ impl Timings {
         self.add(stage, ms(started));
         out
     }
+}
+
+/// Whether a blur arc is half the spacing of a k-armed object's arms: its arms alone leave the
+/// same mark on the angular derivative as such a blur, so the arc proves nothing.
+fn like_half_an_arm(arc_deg: f64, arms: u32) -> bool {
+    let half = 180.0 / arms.max(1) as f64;
+    arms > 1 && (arc_deg - half).abs() <= 0.1 * half
 }
 
 fn ms(since: Instant) -> f64 {
@@ -259,9 +266,8 @@ impl Engine {
         let stage = Instant::now();
         let tracks_rate = tracks.as_ref().and_then(|t| t.rate);
         let chroma_spread = geometry.as_ref().map_or(0.0, |g| {
-            let middle = &timeline.frames[(timeline.window.start + timeline.window.end) / 2];
             let radius = g.map.plane_radius(&g.outline);
-            colour::chroma_spread(middle, &g.map, radius, POLAR_RING)
+            colour::chroma_spread(timeline.window_frames(), &g.map, radius, POLAR_RING)
         });
         tracing::debug!(chroma_spread, "object colour");
         let blur = timings.time("blur", || {
@@ -272,17 +278,26 @@ impl Engine {
                 g.map.plane_radius(&g.outline),
             );
             tracing::debug!(?blur, "motion blur");
+            let arms = polar.as_ref().map_or(1, |p| p.symmetry_gray);
             blur.filter(|b| {
-                b.confidence >= MIN_BLUR_CONFIDENCE
-                    || (b.arc_deg >= MIN_BLUR_ARC_DEG && b.confidence >= MIN_LONG_BLUR_CONFIDENCE)
+                let clear = b.confidence >= MIN_BLUR_CONFIDENCE
+                    || (b.arc_deg >= MIN_BLUR_ARC_DEG && b.confidence >= MIN_LONG_BLUR_CONFIDENCE);
+                clear && !like_half_an_arm(b.arc_deg, arms)
             })
         });
+        let colour_agreement = |h: &Hypothesis| {
+            cache
+                .as_ref()
+                .map_or(0.0, |c: &CorrelationCache<'_>| c.colour_agreement(h))
+        };
         let decision = polar.as_ref().map(|p| {
             let cues = decision::Cues {
                 tracks: tracks_rate,
                 frame_interval: timeline.frame_interval,
                 blur_arc_deg: blur.map(|b| b.arc_deg),
                 coloured: colour::is_coloured(chroma_spread),
+                low_texture: flags::low_texture(swept.as_ref(), Some(p.lag1_score)),
+                colour_agreement: &colour_agreement,
                 options,
             };
             decision::decide(p, &cues)
