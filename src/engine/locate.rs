@@ -7,6 +7,7 @@ use nalgebra::Matrix2;
 
 use super::fit::normalise_orientation;
 use super::image::{Frame, Plane};
+use super::radial_lines;
 use super::rectify::Rectification;
 use super::stats::quantile;
 use super::types::EllipseParams;
@@ -164,20 +165,67 @@ pub fn swept_region(frames: &[Frame]) -> Option<SweptRegion> {
     let (w, h) = (spread.width, spread.height);
     let threshold = otsu_threshold(&spread.data);
     let mask: Vec<bool> = spread.data.iter().map(|v| *v > threshold).collect();
-    let mut region = major_components(&mask, w, h);
+    let region = major_components(&mask, w, h);
     if region.len() < 64 {
         return None;
     }
-    // Moments, then trim pixels far outside the ellipse they imply (a hand, a shadow) and
-    // measure again.
+    let (moments, trimmed) = trimmed_ellipse(region.clone(), w, |r| region_moments(r, w))?;
+    let fill = trimmed.len() as f64 / (std::f64::consts::PI * moments.a * moments.b);
+    let lines = (fill < THIN_LINES_FILL)
+        .then(|| thin_lines_ellipse(region, &trimmed, &moments, w, h))
+        .flatten();
+    tracing::debug!(fill, ?moments, lines = ?lines.as_ref().map(|l| l.0), "swept region");
+    let (ellipse, region) = lines.unwrap_or((moments, trimmed));
+    let inside: f64 =
+        region.iter().map(|&i| spread.data[i] as f64).sum::<f64>() / region.len() as f64;
+    let outside_count = (w * h - region.len()).max(1);
+    let outside = (spread.data.iter().map(|v| *v as f64).sum::<f64>()
+        - inside * region.len() as f64)
+        / outside_count as f64;
+    Some(SweptRegion {
+        ellipse,
+        contrast: inside / outside.max(1e-6),
+    })
+}
+
+/// The ellipse of a swept region of thin lines (spokes): their common point is the centre
+/// and their far ends the outline. Trimmed afresh from the whole `region`: the moments'
+/// ellipse may have cut off true ends.
+fn thin_lines_ellipse(
+    region: Vec<usize>,
+    trimmed: &[usize],
+    moments: &EllipseParams,
+    width: usize,
+    height: usize,
+) -> Option<(EllipseParams, Vec<usize>)> {
+    let start = (moments.cx, moments.cy);
+    let centre = radial_lines::common_point(trimmed, width, height, start, moments.a)?;
+    trimmed_ellipse(region, width, |r| {
+        radial_lines::tip_ellipse(r, width, centre)
+    })
+}
+
+/// Below this share of its ellipse's area covered, the swept region is thin lines, not a
+/// disc: a solid or bladed rotor sweeps its whole disc (whatever the strobe, blades cover
+/// sectors of it), while the spokes of a wheel, seen at a few positions, cover a few percent.
+const THIN_LINES_FILL: f64 = 0.3;
+
+/// A region's ellipse from `shape` with the trimmed outer radius as its size: pixels far
+/// outside the ellipse (a hand, a shadow) are dropped and the shape measured again. Returns
+/// the ellipse and the pixels kept.
+fn trimmed_ellipse(
+    mut region: Vec<usize>,
+    width: usize,
+    shape: impl Fn(&[usize]) -> Option<EllipseParams>,
+) -> Option<(EllipseParams, Vec<usize>)> {
     let mut ellipse = None;
     for _ in 0..3 {
-        let moments = region_moments(&region, w)?;
+        let moments = shape(&region)?;
         let rect = Rectification::from_ellipse(&moments);
         let radii: Vec<f64> = region
             .iter()
             .map(|&i| {
-                let (u, v) = rect.to_plane((i % w) as f64, (i / w) as f64);
+                let (u, v) = rect.to_plane((i % width) as f64, (i / width) as f64);
                 u.hypot(v)
             })
             .collect();
@@ -198,17 +246,7 @@ pub fn swept_region(frames: &[Frame]) -> Option<SweptRegion> {
         }
         region = kept;
     }
-    let ellipse = ellipse?;
-    let inside: f64 =
-        region.iter().map(|&i| spread.data[i] as f64).sum::<f64>() / region.len() as f64;
-    let outside_count = (w * h - region.len()).max(1);
-    let outside = (spread.data.iter().map(|v| *v as f64).sum::<f64>()
-        - inside * region.len() as f64)
-        / outside_count as f64;
-    Some(SweptRegion {
-        ellipse,
-        contrast: inside / outside.max(1e-6),
-    })
+    Some((ellipse?, region))
 }
 
 /// Centre, orientation and axis ratio of a pixel set from its second moments (the axes are

@@ -17,6 +17,7 @@ pub mod onnx_flow;
 pub mod parallel;
 pub mod pipeline;
 pub mod polar;
+pub mod radial_lines;
 pub mod rectify;
 pub mod refine;
 pub mod similarity;
