@@ -54,11 +54,27 @@ pub(super) fn polar_spectra(
     (correlator, spectra)
 }
 
-/// The largest k (2..=8) whose k-fold symmetry score passes, else 1.
+/// The angular resolution (degrees) at which symmetry is judged. The outline's shape is
+/// known only so well (a 2 % error in its axis ratio moves parts by up to 0.6°): thin parts
+/// such as spokes, a degree or two wide, would then no longer overlap their look-alikes
+/// although the object is as symmetric as ever.
+const SYMMETRY_RESOLUTION_DEG: f64 = 1.0;
+
+/// The largest k (2..=8) whose k-fold symmetry score passes, else 1, judged on the
+/// autocorrelation smoothed to [`SYMMETRY_RESOLUTION_DEG`].
 fn symmetry_order(autocorrelation: &[f64]) -> u32 {
+    let len = autocorrelation.len();
+    let reach = (SYMMETRY_RESOLUTION_DEG * len as f64 / 360.0).round() as usize;
+    let smoothed: Vec<f64> = (0..len)
+        .map(|i| {
+            (i + len - reach..=i + len + reach)
+                .map(|j| autocorrelation[j % len])
+                .sum()
+        })
+        .collect();
     (2..=8)
         .rev()
-        .find(|&k| symmetry_score(autocorrelation, k) > SYMMETRY_THRESHOLD)
+        .find(|&k| symmetry_score(&smoothed, k) > SYMMETRY_THRESHOLD)
         .unwrap_or(1)
 }
 
