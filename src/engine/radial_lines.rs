@@ -108,10 +108,16 @@ pub fn tip_ellipse(region: &[usize], width: usize, centre: (f64, f64)) -> Option
         }
     }
     let longest = tips.iter().map(|t| t.norm()).fold(0.0, f64::max);
-    // A bin that holds only the inner part of a line or stray pixels is no line's end.
-    let mut ends: Vec<Vector2<f64>> = tips
-        .into_iter()
-        .filter(|t| t.norm() > 0.5 * longest)
+    // A line's pixels straddle the bins beside its own: only a bin farther out than both
+    // neighbours holds an end. One that holds only the inner part of a line, or stray
+    // pixels, is no end either.
+    let reach = |i: usize| tips[i % TIP_BINS].norm();
+    let mut ends: Vec<Vector2<f64>> = (0..TIP_BINS)
+        .filter(|&i| {
+            let r = reach(i);
+            r > 0.5 * longest && r >= reach(i + TIP_BINS - 1) && r >= reach(i + 1)
+        })
+        .map(|i| tips[i])
         .collect();
     let mut conic = None;
     for _ in 0..2 {
@@ -149,4 +155,67 @@ fn centred_conic(points: &[Vector2<f64>]) -> Option<Matrix2<f64>> {
     }
     let m = normal_eq.try_inverse()? * rhs;
     Some(Matrix2::new(m[0], m[1], m[1], m[2]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A mask of `spokes` one-pixel lines from 0.15 to 1 of `radius` about `centre`, seen
+    /// foreshortened to `ratio` across the direction `theta`.
+    fn star(
+        width: usize,
+        centre: (f64, f64),
+        radius: f64,
+        ratio: f64,
+        spokes: usize,
+    ) -> Vec<usize> {
+        let theta = 0.3f64;
+        let mut region = Vec::new();
+        for k in 0..spokes {
+            let phi = std::f64::consts::TAU * (k as f64 + 0.2) / spokes as f64;
+            let (u, v) = (phi.cos(), ratio * phi.sin());
+            let (x, y) = (
+                u * theta.cos() - v * theta.sin(),
+                u * theta.sin() + v * theta.cos(),
+            );
+            for step in (0.15 * radius * 4.0) as usize..=(radius * 4.0) as usize {
+                let s = step as f64 / 4.0;
+                let (px, py) = ((centre.0 + s * x).round(), (centre.1 + s * y).round());
+                region.push(py as usize * width + px as usize);
+            }
+        }
+        region.sort_unstable();
+        region.dedup();
+        region
+    }
+
+    #[test]
+    fn lines_meet_at_the_axis_from_a_poor_start() {
+        let (w, h) = (160, 150);
+        let region = star(w, (80.3, 74.6), 60.0, 0.8, 7);
+        let (x, y) = common_point(&region, w, h, (86.0, 66.0), 60.0).unwrap();
+        assert!((x - 80.3).hypot(y - 74.6) < 0.5, "{x} {y}");
+    }
+
+    #[test]
+    fn spoke_ends_give_the_tilted_outline() {
+        let w = 160;
+        let region = star(w, (80.0, 75.0), 60.0, 0.8, 9);
+        let e = tip_ellipse(&region, w, (80.0, 75.0)).unwrap();
+        assert!(
+            (e.a - 60.0).abs() < 1.5 && (e.b / e.a - 0.8).abs() < 0.03,
+            "{e:?}"
+        );
+        assert!((e.theta - 0.3).abs() < 0.05, "{e:?}");
+    }
+
+    #[test]
+    fn parallel_lines_pin_no_point() {
+        let w = 100;
+        let region: Vec<usize> = (0..3)
+            .flat_map(|row| (10..90).map(move |x| (20 + 25 * row) * w + x))
+            .collect();
+        assert!(common_point(&region, w, 100, (50.0, 45.0), 40.0).is_none());
+    }
 }
