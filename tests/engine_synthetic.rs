@@ -435,3 +435,28 @@ fn a_translucent_fan_over_a_housing_is_ambiguous_until_hints_decide() {
     assert_eq!(hinted.decided_by, Some(DecidedBy::ExpectedRpm));
     assert!(relative_error(&hinted, 240.0) < 0.002, "{hinted:?}");
 }
+
+#[test]
+fn motion_blur_shows_a_fan_turns_faster_than_its_frames_show() {
+    // 900 RPM at 60 fps: 90°/frame of a 3-blade fan looks like 30°/frame backwards (300 RPM),
+    // but the shutter, open half the frame, smears the blades over 45°.
+    let spec = SynthSpec {
+        exposure_frac: 0.5,
+        ..rotor(fan(3, BladeWidth::Normal, false, false), 900.0, 60.0, 60)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    assert!(m.flags.contains(&Flag::Aliased), "{:?}", m.flags);
+    assert!((m.candidates[0].rpm - 900.0).abs() < 0.002 * 900.0, "{m:?}");
+    // With the exposure time the blur's length picks the one speed.
+    let timed = measure(
+        &spec,
+        &MeasureOptions {
+            exposure_s: Some(0.5 / 60.0),
+            ..MeasureOptions::default()
+        },
+    );
+    assert_eq!(timed.status, Status::Ok, "{timed:?}");
+    assert_eq!(timed.decided_by, Some(DecidedBy::MotionBlur));
+    assert!(relative_error(&timed, 900.0) < 0.002, "{timed:?}");
+}

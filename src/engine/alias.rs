@@ -49,6 +49,26 @@ pub fn symmetry_from_offsets(offsets_deg: &[f64], tolerance_deg: f64) -> Option<
     (2..=12).rev().find(|&k| fits(k))
 }
 
+/// The symmetry order that a full set of look-alikes proves: the largest k (3..=12) for
+/// which some of `offsets_deg` stand at every one of the k − 1 turned copies (within
+/// `tolerance_deg`), whatever the other offsets are. Copies at every position cannot be
+/// chance, even when a misjudged outline lets them correlate unequally.
+pub fn symmetry_from_all_copies(offsets_deg: &[f64], tolerance_deg: f64) -> Option<u32> {
+    (3..=12).rev().find(|&k| {
+        let fold = 360.0 / k as f64;
+        if fold <= 2.0 * tolerance_deg {
+            return false;
+        }
+        let mut seen = vec![false; k as usize];
+        for d in offsets_deg {
+            if wrap_period(*d, fold).abs() <= tolerance_deg {
+                seen[((d / fold).round() as i64).rem_euclid(k as i64) as usize] = true;
+            }
+        }
+        seen.iter().skip(1).all(|s| *s)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -92,5 +112,15 @@ mod tests {
         // An unrelated rival says nothing about symmetry.
         assert_eq!(symmetry_from_offsets(&[37.0], 3.0), None);
         assert_eq!(symmetry_from_offsets(&[], 3.0), None);
+    }
+
+    #[test]
+    fn symmetry_proved_by_every_copy() {
+        // Five-fold: copies at 72°, 144°, 216° and 288°, with one unrelated rival.
+        let offsets = [216.0, 72.4, 287.6, 144.6, 33.0];
+        assert_eq!(symmetry_from_all_copies(&offsets, 3.0), Some(5));
+        // One copy missing proves nothing.
+        assert_eq!(symmetry_from_all_copies(&offsets[1..], 3.0), None);
+        assert_eq!(symmetry_from_all_copies(&[180.0], 3.0), None);
     }
 }

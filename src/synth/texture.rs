@@ -85,12 +85,7 @@ impl RgbaTable {
         let (fx, fy) = ((tx - i as f64) as f32, (ty - j as f64) as f32);
         let top = &self.data[j * self.width + i..][..2];
         let bottom = &self.data[(j + 1) * self.width + i..][..2];
-        let weights = [
-            (1.0 - fx) * (1.0 - fy),
-            fx * (1.0 - fy),
-            (1.0 - fx) * fy,
-            fx * fy,
-        ];
+        let weights = bilinear_weights(fx, fy);
         let mut out = [0.0f32; 4];
         for (texel, weight) in [top[0], top[1], bottom[0], bottom[1]].iter().zip(weights) {
             for (o, t) in out.iter_mut().zip(texel) {
@@ -166,12 +161,7 @@ impl PolarTable {
             self.data[outer + j],
             self.data[outer + j1],
         ];
-        let weights = [
-            (1.0 - fx) * (1.0 - fy),
-            fx * (1.0 - fy),
-            (1.0 - fx) * fy,
-            fx * fy,
-        ];
+        let weights = bilinear_weights(fx, fy);
         let mut out = [0.0f32; 4];
         for (texel, weight) in texels.iter().zip(weights) {
             for (o, t) in out.iter_mut().zip(texel) {
@@ -180,4 +170,15 @@ impl PolarTable {
         }
         out
     }
+}
+
+/// Weights of the four texels around a point `(fx, fy)` past the top-left one: top-left,
+/// top-right, bottom-left, bottom-right.
+fn bilinear_weights(fx: f32, fy: f32) -> [f32; 4] {
+    [
+        (1.0 - fx) * (1.0 - fy),
+        fx * (1.0 - fy),
+        (1.0 - fx) * fy,
+        fx * fy,
+    ]
 }

@@ -6,8 +6,9 @@ use crate::engine::rectify::PlaneMap;
 use crate::engine::stats::median;
 
 /// Chroma spread (grey levels, both channels together) above which the object is coloured:
-/// compression leaves a grey object's colour planes within a level or two.
-const MIN_CHROMA_SPREAD: f64 = 4.0;
+/// compression leaves a grey object's colour planes within a level or two, and the thin
+/// spokes of a grey wheel, blended with the coloured scene behind them, within about six.
+const MIN_CHROMA_SPREAD: f64 = 7.0;
 /// Sample points per ring, rings across the polar ring, and frames looked at.
 const SAMPLES: usize = 128;
 const RINGS: usize = 6;

@@ -10,7 +10,9 @@
 
 use super::AMBIGUITY_MARGIN;
 use super::polar_pass::PolarOutcome;
-use crate::engine::alias::{apparent_step, ladder, symmetry_from_offsets};
+use crate::engine::alias::{
+    apparent_step, ladder, symmetry_from_all_copies, symmetry_from_offsets,
+};
 use crate::engine::angle::TrackRate;
 use crate::engine::estimate::Hypothesis;
 use crate::engine::stats::wrap_period;
@@ -133,8 +135,15 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
     } else {
         candidates_within(LOOK_ALIKE_MARGIN)
     };
-    let (fold_deg, fold_source) = ladder_fold(polar, chosen, &look_alikes, cues);
-    let colour_breaks = cues.coloured && polar.symmetry_full < polar.symmetry_gray;
+    let colour_breaks = colour_breaks_symmetry(polar, chosen, &pool, cues);
+    let (fold_deg, fold_source) = ladder_fold(
+        polar,
+        chosen,
+        colour_breaks,
+        &look_alikes,
+        &candidates_within(1.0),
+        cues,
+    );
     symmetry_note(
         polar,
         fold_deg,
@@ -268,6 +277,37 @@ fn colour_tie_break<'h>(
     }
 }
 
+/// Whether colour tells apart the copies of an object whose grey picture is symmetric: the
+/// object is coloured, its full picture is less symmetric than its grey one, and colour alone
+/// agrees clearly worse with every grey copy of the chosen hypothesis found. Colour seen
+/// between the spokes of an open wheel makes the full picture look less symmetric too, but
+/// agrees as well with every copy.
+fn colour_breaks_symmetry(
+    polar: &PolarOutcome,
+    chosen: &Hypothesis,
+    pool: &[&Hypothesis],
+    cues: &Cues<'_>,
+) -> bool {
+    if !cues.coloured || polar.symmetry_full >= polar.symmetry_gray {
+        return false;
+    }
+    let grey_fold = 360.0 / polar.symmetry_gray as f64;
+    let copies: Vec<&Hypothesis> = pool
+        .iter()
+        .copied()
+        .filter(|h| {
+            let offset = (h.model.omega - chosen.model.omega) * cues.frame_interval;
+            wrap_period(offset, grey_fold).abs() <= SAME_RUNG_DEG
+                && wrap_period(offset, 360.0).abs() > SAME_RUNG_DEG
+        })
+        .collect();
+    let own = (cues.colour_agreement)(chosen);
+    !copies.is_empty()
+        && copies
+            .iter()
+            .all(|h| own - (cues.colour_agreement)(h) >= COLOUR_MARGIN)
+}
+
 /// The best correlation, unless reliable tracks agree with another hypothesis.
 fn choose_hypothesis<'a>(
     pool: &[&'a Hypothesis],
@@ -298,28 +338,32 @@ enum FoldSource {
 }
 
 /// The period (degrees) within which the frames cannot tell turns apart.
+/// `look_alikes`: hypotheses tied with the chosen one (colour cannot tell them apart);
+/// `copies_colour_alike`: every hypothesis colour cannot tell apart from it.
 fn ladder_fold(
     polar: &PolarOutcome,
     chosen: &Hypothesis,
+    colour_breaks: bool,
     look_alikes: &[&Hypothesis],
+    copies_colour_alike: &[&Hypothesis],
     cues: &Cues<'_>,
 ) -> (f64, FoldSource) {
     if let Some(k) = cues.options.blade_count {
         return (360.0 / k.max(1) as f64, FoldSource::Hint);
     }
     // Colour that tells the arms apart lifts the grey symmetry.
-    let colour_breaks = cues.coloured && polar.symmetry_full < polar.symmetry_gray;
     let picture = if colour_breaks {
         polar.symmetry_full
     } else {
         polar.symmetry_gray
     }
     .max(1);
-    let offsets: Vec<f64> = look_alikes
-        .iter()
-        .map(|h| (h.model.omega - chosen.model.omega) * cues.frame_interval)
-        .collect();
-    let look_alike = symmetry_from_offsets(&offsets, SAME_RUNG_DEG).unwrap_or(1);
+    let offset = |h: &&Hypothesis| (h.model.omega - chosen.model.omega) * cues.frame_interval;
+    let offsets: Vec<f64> = look_alikes.iter().map(offset).collect();
+    let all_offsets: Vec<f64> = copies_colour_alike.iter().map(offset).collect();
+    let look_alike = symmetry_from_offsets(&offsets, SAME_RUNG_DEG)
+        .or_else(|| symmetry_from_all_copies(&all_offsets, SAME_RUNG_DEG))
+        .unwrap_or(1);
     if look_alike > picture && picture == 1 {
         return (360.0 / look_alike as f64, FoldSource::LookAlikes);
     }
