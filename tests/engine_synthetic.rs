@@ -437,7 +437,7 @@ fn a_translucent_fan_over_a_housing_is_ambiguous_until_hints_decide() {
 }
 
 #[test]
-fn motion_blur_shows_a_fan_turns_faster_than_its_frames_show() {
+fn with_the_exposure_time_motion_blur_picks_a_fans_speed_past_the_sampling_limit() {
     // 900 RPM at 60 fps: 90°/frame of a 3-blade fan looks like 30°/frame backwards (300 RPM),
     // but the shutter, open half the frame, smears the blades over 45°.
     let spec = SynthSpec {
@@ -445,10 +445,7 @@ fn motion_blur_shows_a_fan_turns_faster_than_its_frames_show() {
         ..rotor(fan(3, BladeWidth::Normal, false, false), 900.0, 60.0, 60)
     };
     let m = measure(&spec, &MeasureOptions::default());
-    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
-    assert!(m.flags.contains(&Flag::Aliased), "{:?}", m.flags);
-    assert!((m.candidates[0].rpm - 900.0).abs() < 0.002 * 900.0, "{m:?}");
-    // With the exposure time the blur's length picks the one speed.
+    assert_truth_among_candidates(&m, 900.0);
     let timed = measure(
         &spec,
         &MeasureOptions {
@@ -459,4 +456,20 @@ fn motion_blur_shows_a_fan_turns_faster_than_its_frames_show() {
     assert_eq!(timed.status, Status::Ok, "{timed:?}");
     assert_eq!(timed.decided_by, Some(DecidedBy::MotionBlur));
     assert!(relative_error(&timed, 900.0) < 0.002, "{timed:?}");
+}
+
+#[test]
+fn a_sharp_card_in_4k_is_not_taken_for_a_blurred_fast_one() {
+    // 3 RPM at a 25° view, filmed in 4K: scaled down 12 times, its texture reads as a weak
+    // blur, which must not displace the slow speed the frames show.
+    let spec = SynthSpec {
+        width: 3840,
+        height: 2160,
+        frames: 31,
+        view_tilt_deg: 25.0,
+        radius_frac: 0.5,
+        ..base(3.0)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert!((m.candidates[0].rpm - 3.0).abs() < 0.05 * 3.0, "{m:?}");
 }

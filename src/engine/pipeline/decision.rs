@@ -59,7 +59,8 @@ pub(super) struct Decision {
 pub(super) struct Cues<'a> {
     pub tracks: Option<TrackRate>,
     pub frame_interval: f64,
-    /// Arc turned while the shutter was open, degrees, read from the frames.
+    /// Arc turned while the shutter was open, degrees, read from the frames (weighed only
+    /// with `options.exposure_s`).
     pub blur_arc_deg: Option<f64>,
     /// Whether the object carries colour that could tell its grey look-alikes apart.
     pub coloured: bool,
@@ -170,6 +171,10 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
         .max(LADDER_MIN_RPM)
         .max(cues.options.expected_rpm.map_or(0.0, |r| r.hi));
     let mut rungs = rungs(chosen, &rivals, fold_deg, max_rpm, cues);
+    // A blur no speed could have left under the reported exposure is not motion blur.
+    if !rungs.iter().any(|r| r.blur_allows) {
+        rungs.iter_mut().for_each(|r| r.blur_allows = true);
+    }
     let step = apparent_step(chosen.model.omega, dt, fold_deg);
     // The ladder comes first, slowest rung first.
     let past_limit = rungs.first().is_some_and(|r| !r.blur_allows);
@@ -441,18 +446,14 @@ fn rungs(
     out
 }
 
-/// Whether a speed could have left the blur measured within a frame. Without the exposure
-/// time, the shutter was open at most one frame interval, so a blur longer than the speed
-/// turns in a frame rules the speed out; with it, the blur must match the speed.
+/// Whether a speed could have left the blur measured within a frame while the shutter was
+/// open for the reported exposure time (the blur is only weighed with one: sharp texture can
+/// read as a weak blur).
 fn blur_allows(rate_deg_s: f64, cues: &Cues<'_>) -> bool {
-    let Some(arc) = cues.blur_arc_deg else {
+    let (Some(arc), Some(open_s)) = (cues.blur_arc_deg, cues.options.exposure_s) else {
         return true;
     };
-    let open_s = cues.options.exposure_s.unwrap_or(cues.frame_interval);
     let expected = rate_deg_s.abs() * open_s.min(cues.frame_interval);
-    if cues.options.exposure_s.is_none() {
-        return arc <= expected * (1.0 + BLUR_SLACK) + 1.0;
-    }
     let tolerance = BLUR_SLACK * expected.max(arc) + 1.0;
     (arc - expected).abs() <= tolerance
 }

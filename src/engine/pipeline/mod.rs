@@ -76,10 +76,11 @@ const SYMMETRY_THRESHOLD: f64 = 0.75;
 const REPEAT_TOLERANCE: f64 = 0.025;
 /// Two hypotheses closer than this in mean correlation cannot be told apart.
 const AMBIGUITY_MARGIN: f64 = 0.04;
-/// The motion-blur arc counts when the frames show it this clearly, or when it is at least
-/// [`MIN_BLUR_ARC_DEG`] at [`MIN_LONG_BLUR_CONFIDENCE`]: on real phone clips with a 1/15000 s
-/// shutter (no blur at all), card edges and compression read as arcs of up to 12° at
-/// confidence 0.4–0.57, which must not rule out a slow speed.
+/// With the exposure time, the motion-blur arc counts when the frames show it this clearly,
+/// or when it is at least [`MIN_BLUR_ARC_DEG`] at [`MIN_LONG_BLUR_CONFIDENCE`]. Without it
+/// the arc is not used: sharp texture can read as blur (real phone clips with a 1/15000 s
+/// shutter read arcs of up to 12° at confidence 0.4–0.57, a sharp card filmed in 4K and
+/// scaled down 25° at 0.69 to 0.9), and such a blur would rule out the true slow speed.
 const MIN_BLUR_CONFIDENCE: f64 = 0.9;
 const MIN_BLUR_ARC_DEG: f64 = 20.0;
 const MIN_LONG_BLUR_CONFIDENCE: f64 = 0.35;
@@ -271,6 +272,9 @@ impl Engine {
         });
         tracing::debug!(chroma_spread, "object colour");
         let blur = timings.time("blur", || {
+            // Sharp texture can read as blur, so the arc is only weighed against the exposure
+            // time, where it must match one speed's own blur.
+            options.exposure_s?;
             let g = geometry.as_ref()?;
             let blur = motion_blur(
                 timeline.window_frames(),
