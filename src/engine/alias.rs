@@ -25,28 +25,37 @@ pub fn apparent_step(rate_deg_s: f64, frame_interval_s: f64, fold_deg: f64) -> f
     wrap_period(rate_deg_s * frame_interval_s, fold_deg)
 }
 
+/// How `offsets_deg` sit on the turned copies of a k-fold object: how many of the k − 1
+/// copies some offset stands at (within `tolerance_deg`), and whether every offset stands at
+/// one (or at no turn). `None` when the fold is too fine to tell within the tolerance.
+fn copies_seen(offsets_deg: &[f64], k: u32, tolerance_deg: f64) -> Option<(usize, bool)> {
+    let fold = 360.0 / k as f64;
+    if fold <= 2.0 * tolerance_deg {
+        return None;
+    }
+    let mut seen = vec![false; k as usize];
+    let mut all_fit = true;
+    for d in offsets_deg {
+        if wrap_period(*d, fold).abs() <= tolerance_deg {
+            seen[((d / fold).round() as i64).rem_euclid(k as i64) as usize] = true;
+        } else {
+            all_fit = false;
+        }
+    }
+    Some((seen.iter().skip(1).filter(|s| **s).count(), all_fit))
+}
+
 /// The symmetry order that explains look-alike steps: `offsets_deg` are the per-frame steps
 /// of equally good speed hypotheses relative to the best one. Returns the largest k (2..=12)
 /// for which every offset is a whole number of 360/k folds within `tolerance_deg` and at
 /// least half of the k − 1 look-alike positions were seen (one stray rival near some fold of
 /// a large k is no evidence of k blades).
 pub fn symmetry_from_offsets(offsets_deg: &[f64], tolerance_deg: f64) -> Option<u32> {
-    let fits = |k: u32| {
-        let fold = 360.0 / k as f64;
-        if fold <= 2.0 * tolerance_deg {
-            return false;
-        }
-        let mut seen = vec![false; k as usize];
-        for d in offsets_deg {
-            if wrap_period(*d, fold).abs() > tolerance_deg {
-                return false;
-            }
-            seen[((d / fold).round() as i64).rem_euclid(k as i64) as usize] = true;
-        }
-        let copies = seen.iter().skip(1).filter(|s| **s).count();
-        2 * copies >= (k - 1) as usize && copies > 0
-    };
-    (2..=12).rev().find(|&k| fits(k))
+    (2..=12).rev().find(|&k| {
+        copies_seen(offsets_deg, k, tolerance_deg).is_some_and(|(copies, all_fit)| {
+            all_fit && copies > 0 && 2 * copies >= (k - 1) as usize
+        })
+    })
 }
 
 /// The symmetry order that a full set of look-alikes proves: the largest k (3..=12) for
@@ -55,17 +64,8 @@ pub fn symmetry_from_offsets(offsets_deg: &[f64], tolerance_deg: f64) -> Option<
 /// chance, even when a misjudged outline lets them correlate unequally.
 pub fn symmetry_from_all_copies(offsets_deg: &[f64], tolerance_deg: f64) -> Option<u32> {
     (3..=12).rev().find(|&k| {
-        let fold = 360.0 / k as f64;
-        if fold <= 2.0 * tolerance_deg {
-            return false;
-        }
-        let mut seen = vec![false; k as usize];
-        for d in offsets_deg {
-            if wrap_period(*d, fold).abs() <= tolerance_deg {
-                seen[((d / fold).round() as i64).rem_euclid(k as i64) as usize] = true;
-            }
-        }
-        seen.iter().skip(1).all(|s| *s)
+        copies_seen(offsets_deg, k, tolerance_deg)
+            .is_some_and(|(copies, _)| copies == (k - 1) as usize)
     })
 }
 

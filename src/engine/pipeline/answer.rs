@@ -26,6 +26,16 @@ impl Answer {
         }
     }
 
+    /// No speed, no status but `failed`, and no candidates to go with it.
+    pub fn fail_without_speed(&mut self) {
+        if self.status == Status::Failed || self.rpm.is_none() {
+            self.status = Status::Failed;
+            self.rpm = None;
+            self.rpm_uncertainty = None;
+            self.candidates.clear();
+        }
+    }
+
     fn from_tracks(r: TrackRate) -> Self {
         let rpm = r.rate_deg_s.abs() / 6.0;
         Self {

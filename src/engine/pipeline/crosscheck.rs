@@ -2,9 +2,11 @@
 //! the answer must explain it as some whole number of symmetric copies over whole turns.
 
 use super::REPEAT_TOLERANCE;
+use super::answer::Answer;
+use super::decision::Decision;
 use super::series::interpolate;
 use crate::engine::similarity::RepeatPeriod;
-use crate::engine::types::{Candidate, CandidateOrigin};
+use crate::engine::types::{Candidate, CandidateOrigin, DecidedBy, Status};
 
 /// What a repeat the answer cannot explain suggests instead.
 pub(super) struct UnexplainedRepeat {
@@ -13,8 +15,28 @@ pub(super) struct UnexplainedRepeat {
     pub note: String,
 }
 
+/// An `ok` answer judged against the repeat: `None` when it explains it, or when a hint or
+/// the blur picked the answer off the ladder (every rung gives the same pictures, so their
+/// repeat cannot judge it).
+pub(super) fn judge_answer(
+    answer: &Answer,
+    decision: &Decision,
+    repeat: &RepeatPeriod,
+    angle_series: &[(f64, f64)],
+    symmetry: u32,
+) -> Option<UnexplainedRepeat> {
+    let picked_off_the_frames = matches!(
+        decision.decided_by,
+        Some(DecidedBy::ExpectedRpm | DecidedBy::MotionBlur)
+    );
+    if answer.status != Status::Ok || picked_off_the_frames {
+        return None;
+    }
+    check_repeat(answer.rpm?, repeat, angle_series, symmetry)
+}
+
 /// `None` when `rpm` (with the angle series that produced it) explains the repeat.
-pub(super) fn check_repeat(
+fn check_repeat(
     rpm: f64,
     repeat: &RepeatPeriod,
     angle_series: &[(f64, f64)],

@@ -110,49 +110,14 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
     let Some(chosen) = choose_hypothesis(&pool, cues.tracks) else {
         return Decision::failed(flags, notes);
     };
-    let (chosen, by_colour) = colour_tie_break(chosen, &pool, cues);
+    let colour = ColourAgreements::new(&pool, cues);
+    let (chosen, by_colour) = colour_tie_break(chosen, &pool, &colour);
     if by_colour {
         notes.push("colour on the object tells its look-alike positions apart".into());
     }
     let dt = cues.frame_interval;
-    // Equally good hypotheses a whole number of folds apart are the object's look-alikes,
-    // unless colour tells them apart.
-    let chosen_colour = cues.coloured.then(|| (cues.colour_agreement)(chosen));
-    let colour_alike = |h: &Hypothesis| {
-        chosen_colour.is_none_or(|c| c - (cues.colour_agreement)(h) < COLOUR_MARGIN)
-    };
-    let candidates_within = |margin: f64| -> Vec<&Hypothesis> {
-        pool.iter()
-            .copied()
-            .filter(|h| {
-                !std::ptr::eq(*h, chosen) && h.score >= chosen.score - margin && colour_alike(h)
-            })
-            .collect()
-    };
-    // A tie proves the frames cannot tell a copy apart; the near-ties then fill in the
-    // other copies.
-    let look_alikes = if candidates_within(AMBIGUITY_MARGIN).is_empty() {
-        Vec::new()
-    } else {
-        candidates_within(LOOK_ALIKE_MARGIN)
-    };
-    let colour_breaks = colour_breaks_symmetry(polar, chosen, &pool, cues);
-    let (fold_deg, fold_source) = ladder_fold(
-        polar,
-        chosen,
-        colour_breaks,
-        &look_alikes,
-        &candidates_within(1.0),
-        cues,
-    );
-    symmetry_note(
-        polar,
-        fold_deg,
-        fold_source,
-        colour_breaks,
-        &mut flags,
-        &mut notes,
-    );
+    let (fold_deg, fold_source) =
+        settle_symmetry(polar, chosen, &pool, &colour, cues, &mut flags, &mut notes);
 
     // The rungs of the chosen hypothesis, and the hypotheses off its ladder: real rivals.
     let on_ladder = |h: &Hypothesis| {
@@ -181,20 +146,7 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
     let near_limit = step.abs() > DETERMINED_FOLD_FRACTION * fold_deg;
     if near_limit || past_limit {
         flags.push(Flag::Aliased);
-    }
-    if past_limit {
-        notes.push(format!(
-            "the blur within a frame ({:.0}°) is more than the object could turn at the \
-             slowest speed that fits the frames: it turns faster than they show",
-            cues.blur_arc_deg.unwrap_or(0.0)
-        ));
-    } else if near_limit {
-        notes.push(format!(
-            "the frames show {:.0}° per frame, close to the {:.0}° at which speeds cannot \
-             be told apart",
-            step.abs(),
-            fold_deg / 2.0
-        ));
+        notes.push(limit_note(past_limit, step, fold_deg, cues));
     }
 
     // Plausibility: what the blur allows first, then the chosen hypothesis's ladder (the
@@ -206,14 +158,11 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
             .then(a.rate_deg_s.abs().total_cmp(&b.rate_deg_s.abs()))
     });
     let in_doubt = close_rivals || near_limit || past_limit || cues.low_texture;
-    let settled = settle(&mut rungs, cues, in_doubt);
-    let (status, decided_by) = match settled {
-        Settled::Hint(by) | Settled::Physics(by) => (Status::Ok, Some(by)),
-        Settled::Frames if fold_source == FoldSource::Hint => {
-            (Status::Ok, Some(DecidedBy::BladeCount))
-        }
-        Settled::Frames => (Status::Ok, Some(DecidedBy::Frames)),
-        Settled::Open => (Status::Ambiguous, None),
+    let decided_by = match settle(&mut rungs, cues, in_doubt) {
+        Settled::By(by) => Some(by),
+        Settled::Frames if fold_source == FoldSource::Hint => Some(DecidedBy::BladeCount),
+        Settled::Frames => Some(DecidedBy::Frames),
+        Settled::Open => None,
         Settled::Excluded(range) => {
             flags.push(Flag::HintExcludesAll);
             notes.push(format!(
@@ -228,12 +177,79 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
         chosen: Some(chosen.clone()),
         alias_offset_deg_s: answer.rate_deg_s - chosen.model.omega,
         fold_deg,
-        status,
+        status: if decided_by.is_some() {
+            Status::Ok
+        } else {
+            Status::Ambiguous
+        },
         decided_by,
         candidates: rungs.iter().map(Rung::candidate).collect(),
         flags,
         notes,
     }
+}
+
+/// Why the frames alone cannot settle the speed: the blur shows it turns faster than they
+/// show, or their step is close to where speeds cannot be told apart.
+fn limit_note(past_limit: bool, step: f64, fold_deg: f64, cues: &Cues<'_>) -> String {
+    if past_limit {
+        format!(
+            "the blur within a frame ({:.0}°) is more than the object could turn at the \
+             slowest speed that fits the frames: it turns faster than they show",
+            cues.blur_arc_deg.unwrap_or(0.0)
+        )
+    } else {
+        format!(
+            "the frames show {:.0}° per frame, close to the {:.0}° at which speeds cannot \
+             be told apart",
+            step.abs(),
+            fold_deg / 2.0
+        )
+    }
+}
+
+/// The symmetry the ladder is built on, with its flag and note: equally good hypotheses a
+/// whole number of folds apart are the object's look-alikes, unless colour tells them apart.
+fn settle_symmetry(
+    polar: &PolarOutcome,
+    chosen: &Hypothesis,
+    pool: &[&Hypothesis],
+    colour: &ColourAgreements<'_>,
+    cues: &Cues<'_>,
+    flags: &mut Vec<Flag>,
+    notes: &mut Vec<String>,
+) -> (f64, FoldSource) {
+    let colour_alike = |h: &Hypothesis| colour.alike(chosen, h);
+    let within = |margin: f64| -> Vec<&Hypothesis> {
+        pool.iter()
+            .copied()
+            .filter(|h| {
+                !std::ptr::eq(*h, chosen) && h.score >= chosen.score - margin && colour_alike(h)
+            })
+            .collect()
+    };
+    let colour_alike_copies = within(f64::INFINITY);
+    // A tie proves the frames cannot tell a copy apart; the near-ties then fill in the
+    // other copies.
+    let look_alikes = if colour_alike_copies
+        .iter()
+        .any(|h| h.score >= chosen.score - AMBIGUITY_MARGIN)
+    {
+        within(LOOK_ALIKE_MARGIN)
+    } else {
+        Vec::new()
+    };
+    let colour_breaks = colour_breaks_symmetry(polar, chosen, pool, colour, cues);
+    let (fold_deg, source) = ladder_fold(
+        polar,
+        chosen,
+        colour_breaks,
+        &look_alikes,
+        &colour_alike_copies,
+        cues,
+    );
+    symmetry_note(polar, fold_deg, source, colour_breaks, flags, notes);
+    (fold_deg, source)
 }
 
 impl Decision {
@@ -251,25 +267,56 @@ impl Decision {
     }
 }
 
+/// How well colour alone agrees with each pooled hypothesis, worked out once, and only for a
+/// coloured object (a grey one's colour planes carry nothing to agree on).
+struct ColourAgreements<'h> {
+    values: Vec<(&'h Hypothesis, f64)>,
+}
+
+impl<'h> ColourAgreements<'h> {
+    fn new(pool: &[&'h Hypothesis], cues: &Cues<'_>) -> Self {
+        let values = if cues.coloured {
+            pool.iter()
+                .map(|h| (*h, (cues.colour_agreement)(h)))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        Self { values }
+    }
+
+    fn of(&self, h: &Hypothesis) -> Option<f64> {
+        self.values
+            .iter()
+            .find(|(other, _)| std::ptr::eq(*other, h))
+            .map(|(_, value)| *value)
+    }
+
+    /// Whether colour agrees with `h` about as well as with `chosen` (always, for a grey
+    /// object).
+    fn alike(&self, chosen: &Hypothesis, h: &Hypothesis) -> bool {
+        match (self.of(chosen), self.of(h)) {
+            (Some(own), Some(other)) => own - other < COLOUR_MARGIN,
+            _ => true,
+        }
+    }
+}
+
 /// Among hypotheses that correlate equally well, the one colour alone agrees with clearly
 /// best (a marked blade, a coloured marker), with whether colour decided.
 fn colour_tie_break<'h>(
     chosen: &'h Hypothesis,
     pool: &[&'h Hypothesis],
-    cues: &Cues<'_>,
+    colour: &ColourAgreements<'h>,
 ) -> (&'h Hypothesis, bool) {
-    let tied: Vec<&Hypothesis> = pool
+    let mut agreements: Vec<(f64, &Hypothesis)> = pool
         .iter()
-        .copied()
         .filter(|h| h.score >= chosen.score - AMBIGUITY_MARGIN)
+        .filter_map(|h| Some((colour.of(h)?, *h)))
         .collect();
-    if !cues.coloured || tied.len() < 2 {
+    if agreements.len() < 2 {
         return (chosen, false);
     }
-    let mut agreements: Vec<(f64, &Hypothesis)> = tied
-        .iter()
-        .map(|h| ((cues.colour_agreement)(h), *h))
-        .collect();
     agreements.sort_by(|a, b| b.0.total_cmp(&a.0));
     tracing::debug!(
         agreements = ?agreements.iter().map(|(a, h)| (h.model.omega / 6.0, *a)).collect::<Vec<_>>(),
@@ -291,26 +338,22 @@ fn colour_breaks_symmetry(
     polar: &PolarOutcome,
     chosen: &Hypothesis,
     pool: &[&Hypothesis],
+    colour: &ColourAgreements<'_>,
     cues: &Cues<'_>,
 ) -> bool {
     if !cues.coloured || polar.symmetry_full >= polar.symmetry_gray {
         return false;
     }
     let grey_fold = 360.0 / polar.symmetry_gray as f64;
-    let copies: Vec<&Hypothesis> = pool
+    let mut copies = pool
         .iter()
-        .copied()
         .filter(|h| {
             let offset = (h.model.omega - chosen.model.omega) * cues.frame_interval;
             wrap_period(offset, grey_fold).abs() <= SAME_RUNG_DEG
                 && wrap_period(offset, 360.0).abs() > SAME_RUNG_DEG
         })
-        .collect();
-    let own = (cues.colour_agreement)(chosen);
-    !copies.is_empty()
-        && copies
-            .iter()
-            .all(|h| own - (cues.colour_agreement)(h) >= COLOUR_MARGIN)
+        .peekable();
+    copies.peek().is_some() && copies.all(|h| !colour.alike(chosen, h))
 }
 
 /// The best correlation, unless reliable tracks agree with another hypothesis.
@@ -460,8 +503,8 @@ fn blur_allows(rate_deg_s: f64, cues: &Cues<'_>) -> bool {
 
 /// How the answer among the rungs was settled.
 enum Settled {
-    Hint(DecidedBy),
-    Physics(DecidedBy),
+    /// A hint or the blur picked one rung.
+    By(DecidedBy),
     Frames,
     Open,
     Excluded(RpmRange),
@@ -475,15 +518,15 @@ fn settle(rungs: &mut Vec<Rung>, cues: &Cues<'_>, in_doubt: bool) -> Settled {
         let allowed = rungs.iter().filter(|r| r.blur_allows).count();
         return match (rungs.len(), allowed) {
             (0, _) => Settled::Excluded(range),
-            (1, _) | (_, 1) => Settled::Hint(DecidedBy::ExpectedRpm),
+            (1, _) | (_, 1) => Settled::By(DecidedBy::ExpectedRpm),
             _ => Settled::Open,
         };
     }
     let allowed = rungs.iter().filter(|r| r.blur_allows).count();
     if cues.options.exposure_s.is_some() && cues.blur_arc_deg.is_some() && allowed == 1 {
-        return Settled::Physics(DecidedBy::MotionBlur);
+        return Settled::By(DecidedBy::MotionBlur);
     }
-    if in_doubt || allowed == 0 {
+    if in_doubt {
         Settled::Open
     } else {
         Settled::Frames

@@ -8,6 +8,31 @@ use crate::engine::rectify::Rectification;
 use crate::engine::similarity::{RepeatPeriod, repeat_period};
 use crate::engine::types::{EllipseParams, MethodEstimate};
 
+/// What each method's figure is made from.
+pub(super) struct Figures<'a> {
+    /// (reliable trajectories, rate), when the tracks method ran.
+    pub tracks: Option<(usize, Option<TrackRate>)>,
+    pub plane: Option<&'a PlaneRotation>,
+    pub polar_ran: bool,
+    pub polar_located: bool,
+    pub polar_window_rate: Option<(f64, f64)>,
+    pub period: Option<&'a RepeatPeriod>,
+    /// The fold one repeat of the picture stands for.
+    pub fold_deg: f64,
+}
+
+/// Every method's figure, in the order `methods` reports them.
+pub(super) fn figures(f: &Figures<'_>) -> Vec<MethodEstimate> {
+    let ran_tracks = f.tracks.is_some();
+    let (kept, rate) = f.tracks.unwrap_or((0, None));
+    vec![
+        tracks_estimate(ran_tracks, kept, rate),
+        homography_estimate(ran_tracks, f.plane),
+        polar_estimate(f.polar_ran, f.polar_located, f.polar_window_rate),
+        self_similarity_estimate(f.period, f.fold_deg),
+    ]
+}
+
 fn figure(method: &str, rate_deg_s: f64, error_deg_s: f64) -> MethodEstimate {
     MethodEstimate {
         method: method.into(),
@@ -27,7 +52,7 @@ fn no_figure(method: &str, why: &str) -> MethodEstimate {
 }
 
 /// `ran`: whether the tracks method ran; `kept`: its reliable trajectories.
-pub(super) fn tracks_estimate(ran: bool, kept: usize, rate: Option<TrackRate>) -> MethodEstimate {
+fn tracks_estimate(ran: bool, kept: usize, rate: Option<TrackRate>) -> MethodEstimate {
     match (ran, rate) {
         (false, _) => no_figure("tracks", "not run"),
         (true, None) => no_figure("tracks", &format!("{kept} reliable trajectories: too few")),
@@ -35,7 +60,7 @@ pub(super) fn tracks_estimate(ran: bool, kept: usize, rate: Option<TrackRate>) -
     }
 }
 
-pub(super) fn homography_estimate(ran: bool, plane: Option<&PlaneRotation>) -> MethodEstimate {
+fn homography_estimate(ran: bool, plane: Option<&PlaneRotation>) -> MethodEstimate {
     match (ran, plane) {
         (false, _) => no_figure("homography", "not run"),
         (true, None) => no_figure("homography", "too few points followed between frames"),
@@ -44,7 +69,7 @@ pub(super) fn homography_estimate(ran: bool, plane: Option<&PlaneRotation>) -> M
 }
 
 /// `located`: whether a geometry was found; `rate`: the window's (deg/s, standard error).
-pub(super) fn polar_estimate(ran: bool, located: bool, rate: Option<(f64, f64)>) -> MethodEstimate {
+fn polar_estimate(ran: bool, located: bool, rate: Option<(f64, f64)>) -> MethodEstimate {
     match (ran, located, rate) {
         (false, _, _) => no_figure("polar", "not run"),
         (true, false, _) => no_figure("polar", "the object could not be located"),
@@ -68,10 +93,7 @@ pub(super) fn self_similarity(
 }
 
 /// The repeat as a speed: one repeat is one symmetric copy (`fold_deg`) turned.
-pub(super) fn self_similarity_estimate(
-    period: Option<&RepeatPeriod>,
-    fold_deg: f64,
-) -> MethodEstimate {
+fn self_similarity_estimate(period: Option<&RepeatPeriod>, fold_deg: f64) -> MethodEstimate {
     let Some(p) = period else {
         return no_figure(
             "self_similarity",

@@ -26,7 +26,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use super::blur::motion_blur;
+use super::blur::{MotionBlur, motion_blur};
 use super::decode::{self, DecodeRequest, DecodedClip};
 use super::error::EngineError;
 use super::estimate::{CorrelationCache, Hypothesis, solve_angles, window_rate};
@@ -34,7 +34,7 @@ use super::homography::{PlaneRotation, plane_rotation};
 use super::locate::{SweptRegion, swept_region};
 use super::rectify::Rectification;
 use super::track::Tracker;
-use super::types::{DecidedBy, EllipseParams, Flag, MeasureOptions, Measurement, Method, Status};
+use super::types::{Diagnostics, EllipseParams, Flag, MeasureOptions, Measurement, Method, Status};
 use geometry::{ChosenGeometry, choose_geometry};
 use polar_pass::{PolarOutcome, run_polar};
 use timeline::Timeline;
@@ -113,6 +113,45 @@ impl Timings {
         self.add(stage, ms(started));
         out
     }
+}
+
+/// Whether the object carries colour, and the motion blur worth weighing: sharp texture can
+/// read as blur, so the arc is only read with the exposure time, where it must match one
+/// speed's own blur.
+fn object_cues(
+    timeline: &Timeline,
+    geometry: Option<&ChosenGeometry>,
+    polar: Option<&PolarOutcome>,
+    options: &MeasureOptions,
+) -> (bool, Option<MotionBlur>) {
+    let Some(g) = geometry else {
+        return (false, None);
+    };
+    let radius = g.map.plane_radius(&g.outline);
+    let frames = timeline.window_frames();
+    let chroma_spread = colour::chroma_spread(frames, &g.map, radius, POLAR_RING);
+    tracing::debug!(chroma_spread, "object colour");
+    let blur = options.exposure_s.and_then(|_| {
+        let blur = motion_blur(frames, &g.map, radius);
+        tracing::debug!(?blur, "motion blur");
+        let arms = polar.map_or(1, |p| p.symmetry_gray);
+        blur.filter(|b| {
+            let clear = b.confidence >= MIN_BLUR_CONFIDENCE
+                || (b.arc_deg >= MIN_BLUR_ARC_DEG && b.confidence >= MIN_LONG_BLUR_CONFIDENCE);
+            clear && !like_half_an_arm(b.arc_deg, arms)
+        })
+    });
+    (colour::is_coloured(chroma_spread), blur)
+}
+
+/// The answer's rate over the window (deg/s, standard error): the chosen hypothesis's angles,
+/// moved onto the rung the decision picked.
+fn answer_window_rate(decision: &decision::Decision, timeline: &Timeline) -> Option<(f64, f64)> {
+    let h = decision.chosen.as_ref()?;
+    let window = timeline.diff_window.clone();
+    let angles = solve_angles(&h.pairs, &timeline.diff_times, window.clone(), &h.model);
+    let (rate, error) = window_rate(&timeline.diff_times[window], &angles)?;
+    Some((rate + decision.alias_offset_deg_s, error))
 }
 
 /// Whether a blur arc is half the spacing of a k-armed object's arms: its arms alone leave the
@@ -266,29 +305,7 @@ impl Engine {
 
         let stage = Instant::now();
         let tracks_rate = tracks.as_ref().and_then(|t| t.rate);
-        let chroma_spread = geometry.as_ref().map_or(0.0, |g| {
-            let radius = g.map.plane_radius(&g.outline);
-            colour::chroma_spread(timeline.window_frames(), &g.map, radius, POLAR_RING)
-        });
-        tracing::debug!(chroma_spread, "object colour");
-        let blur = timings.time("blur", || {
-            // Sharp texture can read as blur, so the arc is only weighed against the exposure
-            // time, where it must match one speed's own blur.
-            options.exposure_s?;
-            let g = geometry.as_ref()?;
-            let blur = motion_blur(
-                timeline.window_frames(),
-                &g.map,
-                g.map.plane_radius(&g.outline),
-            );
-            tracing::debug!(?blur, "motion blur");
-            let arms = polar.as_ref().map_or(1, |p| p.symmetry_gray);
-            blur.filter(|b| {
-                let clear = b.confidence >= MIN_BLUR_CONFIDENCE
-                    || (b.arc_deg >= MIN_BLUR_ARC_DEG && b.confidence >= MIN_LONG_BLUR_CONFIDENCE);
-                clear && !like_half_an_arm(b.arc_deg, arms)
-            })
-        });
+        let (coloured, blur) = object_cues(&timeline, geometry.as_ref(), polar.as_ref(), options);
         let colour_agreement = |h: &Hypothesis| {
             cache
                 .as_ref()
@@ -299,20 +316,16 @@ impl Engine {
                 tracks: tracks_rate,
                 frame_interval: timeline.frame_interval,
                 blur_arc_deg: blur.map(|b| b.arc_deg),
-                coloured: colour::is_coloured(chroma_spread),
+                coloured,
                 low_texture: flags::low_texture(swept.as_ref(), Some(p.lag1_score)),
                 colour_agreement: &colour_agreement,
                 options,
             };
             decision::decide(p, &cues)
         });
-        let polar_window_rate = decision.as_ref().and_then(|d| {
-            let h = d.chosen.as_ref()?;
-            let window = timeline.diff_window.clone();
-            let angles = solve_angles(&h.pairs, &timeline.diff_times, window.clone(), &h.model);
-            let (rate, error) = window_rate(&timeline.diff_times[window], &angles)?;
-            Some((rate + d.alias_offset_deg_s, error))
-        });
+        let polar_window_rate = decision
+            .as_ref()
+            .and_then(|d| answer_window_rate(d, &timeline));
         let period = methods::self_similarity(&timeline, object);
         // The symmetry the decision settled on (the picture's, its look-alikes' or the
         // blade count's); the polar pass's own where it made none.
@@ -322,21 +335,15 @@ impl Engine {
             .map(|d| d.fold_deg)
             .or(polar.as_ref().map(|p| p.fold_deg))
             .unwrap_or(360.0);
-        let ran_tracks = tracks.is_some();
-        let method_estimates = vec![
-            methods::tracks_estimate(
-                ran_tracks,
-                tracks.as_ref().map_or(0, |t| t.kept),
-                tracks_rate,
-            ),
-            methods::homography_estimate(ran_tracks, plane.as_ref()),
-            methods::polar_estimate(
-                options.method != Method::Tracks,
-                polar.is_some(),
-                polar_window_rate,
-            ),
-            methods::self_similarity_estimate(period.as_ref(), fold_deg),
-        ];
+        let method_estimates = methods::figures(&methods::Figures {
+            tracks: tracks.as_ref().map(|t| (t.kept, t.rate)),
+            plane: plane.as_ref(),
+            polar_ran: options.method != Method::Tracks,
+            polar_located: polar.is_some(),
+            polar_window_rate,
+            period: period.as_ref(),
+            fold_deg,
+        });
 
         let mut answer = answer::answer(
             options.method,
@@ -371,18 +378,9 @@ impl Engine {
             .as_ref()
             .map_or(1, |p| p.symmetry_gray)
             .max((360.0 / fold_deg).round() as u32);
-        // A speed a hint or the blur picked off the ladder gives the same pictures as the
-        // one the frames show: their repeat cannot judge it.
-        let picked_off_the_frames = decision.as_ref().is_some_and(|d| {
-            matches!(
-                d.decided_by,
-                Some(DecidedBy::ExpectedRpm | DecidedBy::MotionBlur)
-            )
-        });
-        if let (Some(value), Some(repeat), Status::Ok) = (answer.rpm, &period, answer.status)
-            && !picked_off_the_frames
+        if let (Some(repeat), Some(d)) = (&period, &decision)
             && let Some(unexplained) =
-                crosscheck::check_repeat(value, repeat, &series.points, symmetry)
+                crosscheck::judge_answer(&answer, d, repeat, &series.points, symmetry)
         {
             flags.push(Flag::MethodsDisagree);
             notes.push(unexplained.note);
@@ -405,33 +403,36 @@ impl Engine {
             rpm: answer.rpm,
             rpm_uncertainty: answer.rpm_uncertainty,
         }));
-        if answer.status == Status::Failed || answer.rpm.is_none() {
-            answer.status = Status::Failed;
-            answer.rpm = None;
-            answer.rpm_uncertainty = None;
-            answer.candidates.clear();
-        }
+        answer.fail_without_speed();
         flags.sort();
         flags.dedup();
         timings.insert("estimate", ms(stage));
 
-        let diagnostics = diagnostics::diagnostics(
-            clip,
-            diagnostics::Shown {
-                tracker: self.tracker.name(),
-                analysed_frames: timeline.window.len(),
-                object,
-                geometry: geometry.as_ref(),
-                tracks: tracks.as_ref(),
-                angle_series: series.points,
-                angle_fit: series.fit,
-                symmetry_order: symmetry,
-                self_similarity_period_s: period.as_ref().map(|p| p.seconds),
-                view_angle_deg,
-                notes,
-            },
-            options.window,
-        );
+        let working = Diagnostics {
+            tracker: self.tracker.name(),
+            analysed_frames: timeline.window.len(),
+            window: options.window,
+            working_scale: 1.0,
+            object_ellipse: object,
+            rotation_centre: geometry
+                .as_ref()
+                .map(|g| g.axis)
+                .or_else(|| object.map(|e| (e.cx, e.cy))),
+            tracks: tracks
+                .as_ref()
+                .map(|t| t.summaries.clone())
+                .unwrap_or_default(),
+            tracks_total: tracks.as_ref().map_or(0, |t| t.summaries.len()),
+            tracks_kept: tracks.as_ref().map_or(0, |t| t.kept),
+            polar_ring: geometry.as_ref().map(|g| g.correlator.grid.ring),
+            angle_series: series.points,
+            angle_fit: series.fit,
+            symmetry_order: symmetry,
+            self_similarity_period_s: period.as_ref().map(|p| p.seconds),
+            view_angle_deg,
+            notes,
+        };
+        let diagnostics = diagnostics::in_display_pixels(clip, working);
         Ok(Measurement {
             rpm: answer.rpm,
             rpm_uncertainty: answer.rpm_uncertainty,
