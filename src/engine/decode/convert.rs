@@ -1,0 +1,417 @@
+//! Turning decoded pictures into working frames: crop, scale, rotate upright, split colour.
+
+use std::ffi::c_int;
+
+use ffmpeg::software::scaling;
+use ffmpeg::util::format::Pixel;
+use ffmpeg::{color, ffi, frame};
+use ffmpeg_next as ffmpeg;
+
+use super::source::display_size;
+use super::{DecodeRequest, PreviewImage, no_frame_error};
+use crate::engine::error::EngineError;
+use crate::engine::image::{Frame, Plane};
+use crate::engine::types::{DecodeLimits, Roi};
+
+/// A rectangle `[x0, x1) × [y0, y1)` in pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct Rect {
+    x0: u32,
+    y0: u32,
+    x1: u32,
+    y1: u32,
+}
+
+impl Rect {
+    fn width(&self) -> u32 {
+        self.x1 - self.x0
+    }
+
+    fn height(&self) -> u32 {
+        self.y1 - self.y0
+    }
+}
+
+/// The ROI as a rectangle inside a `width × height` display picture.
+pub(super) fn roi_rect(roi: &Roi, width: u32, height: u32) -> Result<Rect, EngineError> {
+    let x1 = u64::from(roi.x) + u64::from(roi.width);
+    let y1 = u64::from(roi.y) + u64::from(roi.height);
+    if x1 > u64::from(width) || y1 > u64::from(height) {
+        return Err(EngineError::InvalidOptions(format!(
+            "ROI {},{},{},{} does not lie inside the {width}×{height} picture",
+            roi.x, roi.y, roi.width, roi.height
+        )));
+    }
+    Ok(Rect {
+        x0: roi.x,
+        y0: roi.y,
+        x1: x1 as u32,
+        y1: y1 as u32,
+    })
+}
+
+/// Maps a display rectangle to the coded picture (`coded_w × coded_h`) it comes from, for a
+/// picture shown turned `rotation` degrees clockwise; [`coded_to_display`] is the inverse.
+fn display_to_coded(rect: Rect, rotation: u32, coded_w: u32, coded_h: u32) -> Rect {
+    let Rect { x0, y0, x1, y1 } = rect;
+    match rotation {
+        // Display (x, y) shows coded (y, H−1−x).
+        90 => Rect {
+            x0: y0,
+            x1: y1,
+            y0: coded_h - x1,
+            y1: coded_h - x0,
+        },
+        // Display (x, y) shows coded (W−1−x, H−1−y).
+        180 => Rect {
+            x0: coded_w - x1,
+            x1: coded_w - x0,
+            y0: coded_h - y1,
+            y1: coded_h - y0,
+        },
+        // Display (x, y) shows coded (W−1−y, x).
+        270 => Rect {
+            x0: coded_w - y1,
+            x1: coded_w - y0,
+            y0: x0,
+            y1: x1,
+        },
+        _ => rect,
+    }
+}
+
+/// The coded rectangle `rect` as it shows on the display: the inverse of
+/// [`display_to_coded`], which is the same map for the opposite turn of the displayed picture.
+fn coded_to_display(rect: Rect, rotation: u32, coded_w: u32, coded_h: u32) -> Rect {
+    let (width, height) = display_size(coded_w, coded_h, rotation);
+    display_to_coded(rect, (360 - rotation) % 360, width, height)
+}
+
+/// How decoded pictures become working frames: crop (in coded pixels), scale to RGB24 with
+/// swscale's area filter, turn upright, split into luma and opponent colour.
+pub(super) struct Plan {
+    /// Full decoded picture: size and format every frame must keep.
+    pub(super) source_size: (u32, u32),
+    source_format: Pixel,
+    /// Crop in coded pixels, its corner aligned to the chroma grid.
+    crop: Rect,
+    rotation: u32,
+    scaler: scaling::Context,
+    rgb: frame::Video,
+    pub(super) scale: f64,
+    pub(super) origin: (f64, f64),
+}
+
+impl Plan {
+    pub(super) fn new(
+        decoded: &frame::Video,
+        rotation: u32,
+        request: &DecodeRequest,
+        limits: &DecodeLimits,
+    ) -> Result<Self, EngineError> {
+        let (coded_w, coded_h) = (decoded.width(), decoded.height());
+        if coded_w == 0 || coded_h == 0 {
+            return Err(no_frame_error());
+        }
+        if u64::from(coded_w) * u64::from(coded_h) > limits.max_pixels {
+            let (width, height) = display_size(coded_w, coded_h, rotation);
+            return Err(EngineError::TooManyPixels {
+                width,
+                height,
+                limit: limits.max_pixels,
+            });
+        }
+        let (display_w, display_h) = display_size(coded_w, coded_h, rotation);
+        let region = match &request.roi {
+            Some(roi) => roi_rect(roi, display_w, display_h)?,
+            None => Rect {
+                x0: 0,
+                y0: 0,
+                x1: display_w,
+                y1: display_h,
+            },
+        };
+        let mut crop = display_to_coded(region, rotation, coded_w, coded_h);
+        // Start the crop on a chroma sample so subsampled chroma stays registered with luma.
+        let format = decoded.format();
+        if let Some(descriptor) = format.descriptor() {
+            crop.x0 -= crop.x0 % (1 << descriptor.log2_chroma_w());
+            crop.y0 -= crop.y0 % (1 << descriptor.log2_chroma_h());
+        }
+        let shown = coded_to_display(crop, rotation, coded_w, coded_h);
+        let longer = crop.width().max(crop.height()) as f64;
+        let scale = (request.max_working_side as f64 / longer).min(1.0);
+        let out_w = ((crop.width() as f64 * scale).round() as u32).max(1);
+        let out_h = ((crop.height() as f64 * scale).round() as u32).max(1);
+        let mut scaler = scaling::Context::get(
+            format,
+            crop.width(),
+            crop.height(),
+            Pixel::RGB24,
+            out_w,
+            out_h,
+            scaling::Flags::AREA,
+        )
+        .map_err(|error| {
+            EngineError::UnsupportedCodec(format!(
+                "pixel format {} cannot be converted ({error})",
+                pixel_name(format)
+            ))
+        })?;
+        set_colour_details(
+            &mut scaler,
+            format,
+            decoded.color_space(),
+            decoded.color_range(),
+        );
+        Ok(Self {
+            source_size: (coded_w, coded_h),
+            source_format: format,
+            crop,
+            rotation,
+            scaler,
+            rgb: frame::Video::empty(),
+            scale,
+            origin: (f64::from(shown.x0), f64::from(shown.y0)),
+        })
+    }
+
+    pub(super) fn convert(
+        &mut self,
+        decoded: &mut frame::Video,
+        t_s: f64,
+    ) -> Result<Frame, EngineError> {
+        let (coded_w, coded_h) = self.source_size;
+        if (decoded.width(), decoded.height()) != self.source_size
+            || decoded.format() != self.source_format
+        {
+            return Err(EngineError::CorruptVideo(format!(
+                "the picture changes from {coded_w}×{coded_h} {} to {}×{} {} mid-clip",
+                pixel_name(self.source_format),
+                decoded.width(),
+                decoded.height(),
+                pixel_name(decoded.format())
+            )));
+        }
+        if self.crop.width() != coded_w || self.crop.height() != coded_h {
+            // SAFETY: `decoded` is our own reference to the decoder's frame; the crop lies
+            // inside the picture, and av_frame_apply_cropping only moves the data pointers and
+            // shrinks the size within the same buffers.
+            let status = unsafe {
+                let raw = decoded.as_mut_ptr();
+                (*raw).crop_left = self.crop.x0 as usize;
+                (*raw).crop_top = self.crop.y0 as usize;
+                (*raw).crop_right = (coded_w - self.crop.x1) as usize;
+                (*raw).crop_bottom = (coded_h - self.crop.y1) as usize;
+                ffi::av_frame_apply_cropping(raw, ffi::AV_FRAME_CROP_UNALIGNED as c_int)
+            };
+            if status < 0 {
+                return Err(EngineError::CorruptVideo(format!(
+                    "cannot crop the {} picture",
+                    pixel_name(self.source_format)
+                )));
+            }
+        }
+        self.scaler.run(decoded, &mut self.rgb).map_err(|error| {
+            EngineError::CorruptVideo(format!("cannot convert a frame ({error})"))
+        })?;
+        Ok(self.planes(t_s))
+    }
+
+    /// Where display pixel `(0, y)` of the working picture is in the RGB buffer, and the step to
+    /// `(1, y)`, in bytes. Turning the picture upright is just a different walk over the rows.
+    fn display_row_walk(&self, y: usize) -> (isize, isize) {
+        let stride = self.rgb.stride(0) as isize;
+        let (w, h) = (self.rgb.width() as isize, self.rgb.height() as isize);
+        let y = y as isize;
+        match self.rotation {
+            90 => ((h - 1) * stride + 3 * y, -stride),
+            180 => ((h - 1 - y) * stride + 3 * (w - 1), -3),
+            270 => (3 * (w - 1 - y), stride),
+            _ => (y * stride, 3),
+        }
+    }
+
+    fn display_dims(&self) -> (usize, usize) {
+        let (w, h) = display_size(self.rgb.width(), self.rgb.height(), self.rotation);
+        (w as usize, h as usize)
+    }
+
+    /// Luma Y = 0.299 R + 0.587 G + 0.114 B and the opponent pair (B − Y, R − Y), all on the
+    /// 0..255 scale. Inverse: R = Y + (R − Y), B = Y + (B − Y), G = (Y − 0.299 R − 0.114 B) / 0.587.
+    fn planes(&self, t_s: f64) -> Frame {
+        let (width, height) = self.display_dims();
+        let data = self.rgb.data(0);
+        let mut gray = vec![0.0f32; width * height];
+        let mut b_minus_y = vec![0.0f32; width * height];
+        let mut r_minus_y = vec![0.0f32; width * height];
+        let rows = gray
+            .chunks_exact_mut(width)
+            .zip(b_minus_y.chunks_exact_mut(width))
+            .zip(r_minus_y.chunks_exact_mut(width));
+        let split = |(r, g, b): (f32, f32, f32)| {
+            let luma = 0.299 * r + 0.587 * g + 0.114 * b;
+            (luma, b - luma, r - luma)
+        };
+        for (y, ((gray_row, b_row), r_row)) in rows.enumerate() {
+            let (mut offset, step) = self.display_row_walk(y);
+            let outputs = gray_row.iter_mut().zip(b_row).zip(r_row);
+            if step == 3 {
+                // Upright rows are contiguous: a plain walk the compiler can vectorise.
+                let row = &data[offset as usize..offset as usize + 3 * width];
+                for (((luma_out, b_out), r_out), pixel) in outputs.zip(row.chunks_exact(3)) {
+                    let rgb = (
+                        f32::from(pixel[0]),
+                        f32::from(pixel[1]),
+                        f32::from(pixel[2]),
+                    );
+                    (*luma_out, *b_out, *r_out) = split(rgb);
+                }
+                continue;
+            }
+            for ((luma_out, b_out), r_out) in outputs {
+                let at = offset as usize;
+                let rgb = (
+                    f32::from(data[at]),
+                    f32::from(data[at + 1]),
+                    f32::from(data[at + 2]),
+                );
+                (*luma_out, *b_out, *r_out) = split(rgb);
+                offset += step;
+            }
+        }
+        let plane = |data| Plane {
+            width,
+            height,
+            data,
+        };
+        Frame {
+            t_s,
+            gray: plane(gray),
+            chroma: [plane(b_minus_y), plane(r_minus_y)],
+        }
+    }
+
+    /// The last converted frame as upright RGB8.
+    pub(super) fn preview(&self) -> PreviewImage {
+        let (width, height) = self.display_dims();
+        let data = self.rgb.data(0);
+        let mut rgb = Vec::with_capacity(width * height * 3);
+        for y in 0..height {
+            let (mut offset, step) = self.display_row_walk(y);
+            for _ in 0..width {
+                let at = offset as usize;
+                rgb.extend_from_slice(&data[at..at + 3]);
+                offset += step;
+            }
+        }
+        PreviewImage {
+            width: width as u32,
+            height: height as u32,
+            rgb,
+        }
+    }
+}
+
+fn pixel_name(format: Pixel) -> &'static str {
+    format
+        .descriptor()
+        .map_or("unknown", |descriptor| descriptor.name())
+}
+
+/// Tells swscale the source's YUV matrix and range (phones tag BT.709 or BT.601, limited
+/// range); without it every clip would be read as BT.601.
+fn set_colour_details(
+    scaler: &mut scaling::Context,
+    format: Pixel,
+    space: color::Space,
+    range: color::Range,
+) {
+    let Some(descriptor) = format.descriptor() else {
+        return;
+    };
+    // SAFETY: the descriptor pointer comes from FFmpeg's static pixel-format table.
+    let is_rgb = unsafe { (*descriptor.as_ptr()).flags } & ffi::AV_PIX_FMT_FLAG_RGB as u64 != 0;
+    if is_rgb {
+        return;
+    }
+    let matrix = match space {
+        color::Space::BT709 => ffi::SWS_CS_ITU709,
+        color::Space::FCC => ffi::SWS_CS_FCC,
+        color::Space::SMPTE240M => ffi::SWS_CS_SMPTE240M,
+        color::Space::BT2020NCL | color::Space::BT2020CL => ffi::SWS_CS_BT2020,
+        _ => ffi::SWS_CS_DEFAULT,
+    };
+    let full_range = range == color::Range::JPEG
+        || matches!(
+            format,
+            Pixel::YUVJ420P | Pixel::YUVJ422P | Pixel::YUVJ444P | Pixel::YUVJ440P
+        );
+    // SAFETY: the context is valid; the get call fills plain out-parameters, and the tables
+    // passed back are swscale's own static ones.
+    unsafe {
+        let context = scaler.as_mut_ptr();
+        let (mut inv_table, mut table) = (std::ptr::null_mut(), std::ptr::null_mut());
+        let (mut src_range, mut dst_range) = (0, 0);
+        let (mut brightness, mut contrast, mut saturation) = (0, 0, 0);
+        if ffi::sws_getColorspaceDetails(
+            context,
+            &mut inv_table,
+            &mut src_range,
+            &mut table,
+            &mut dst_range,
+            &mut brightness,
+            &mut contrast,
+            &mut saturation,
+        ) < 0
+        {
+            return;
+        }
+        ffi::sws_setColorspaceDetails(
+            context,
+            ffi::sws_getCoefficients(matrix),
+            c_int::from(full_range),
+            table,
+            dst_range,
+            brightness,
+            contrast,
+            saturation,
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rectangles_survive_the_round_trip_through_every_rotation() {
+        let rect = Rect {
+            x0: 3,
+            y0: 10,
+            x1: 20,
+            y1: 14,
+        };
+        for rotation in [0, 90, 180, 270] {
+            let (coded_w, coded_h) = display_size(40, 30, rotation);
+            let coded = display_to_coded(rect, rotation, coded_w, coded_h);
+            assert_eq!(coded.width() * coded.height(), rect.width() * rect.height());
+            assert_eq!(
+                coded_to_display(coded, rotation, coded_w, coded_h),
+                rect,
+                "{rotation}°"
+            );
+        }
+        // 90° clockwise: the coded top-left corner shows at the display's top-right.
+        let corner = Rect {
+            x0: 0,
+            y0: 0,
+            x1: 1,
+            y1: 1,
+        };
+        let shown = coded_to_display(corner, 90, 40, 30);
+        assert_eq!((shown.x0, shown.y0), (29, 0));
+        let shown = coded_to_display(corner, 270, 40, 30);
+        assert_eq!((shown.x0, shown.y0), (0, 39));
+    }
+}
