@@ -117,7 +117,7 @@ fn thirty_and_twenty_five_fps_clips_keep_every_frame_and_timestamp() {
         let path = write(dir.path(), &format!("steady{fps}.mp4"), &spec);
         let clip = decode_all(&path);
         assert_times_match_spec(&clip, &spec);
-        let info = &clip.info;
+        let info = &clip.reading.info;
         assert_eq!(info.frame_count, 30);
         assert!(
             (info.measured_fps - fps).abs() < 1e-6,
@@ -136,17 +136,17 @@ fn thirty_and_twenty_five_fps_clips_keep_every_frame_and_timestamp() {
             "duration {}",
             info.duration_s
         );
-        assert!(clip.notes.is_empty(), "{:?}", clip.notes);
+        assert!(clip.reading.notes.is_empty(), "{:?}", clip.reading.notes);
         // Small pictures are not upscaled.
-        assert_eq!(clip.scale, 1.0);
+        assert_eq!(clip.reading.scale, 1.0);
         assert_eq!(
             (clip.frames[0].width(), clip.frames[0].height()),
             (160, 120)
         );
-        assert_eq!(clip.preview_rgb.rgb.len(), 160 * 120 * 3);
+        assert_eq!(clip.reading.preview_rgb.rgb.len(), 160 * 120 * 3);
 
         let probed = decode::probe(&path, &DecodeLimits::default()).unwrap();
-        assert_eq!(probed, clip.info);
+        assert_eq!(probed, clip.reading.info);
     }
 
     // A clip from the ffmpeg CLI's own test source at 25 fps.
@@ -167,7 +167,7 @@ fn thirty_and_twenty_five_fps_clips_keep_every_frame_and_timestamp() {
     for (index, frame) in clip.frames.iter().enumerate() {
         assert!((frame.t_s - index as f64 * 0.04).abs() < 1e-6);
     }
-    assert!((clip.info.measured_fps - 25.0).abs() < 1e-6);
+    assert!((clip.reading.info.measured_fps - 25.0).abs() < 1e-6);
 }
 
 #[test]
@@ -212,10 +212,10 @@ fn variable_frame_rate_timestamps_are_honoured() {
         .map(|w| (w[1] - w[0]) as f64 / 90_000.0)
         .collect();
     let mean = intervals.iter().sum::<f64>() / intervals.len() as f64;
-    assert!((clip.info.measured_fps - 1.0 / mean).abs() < 1e-6);
+    assert!((clip.reading.info.measured_fps - 1.0 / mean).abs() < 1e-6);
     let shortest = intervals.iter().copied().fold(f64::INFINITY, f64::min);
     assert!(shortest < 0.9 / 30.0, "jitter too small to test anything");
-    assert_eq!(clip.info.dropped_frames, 0);
+    assert_eq!(clip.reading.info.dropped_frames, 0);
 }
 
 /// A 160×96 black clip with a white block in the top-left corner, tagged with a rotation.
@@ -266,13 +266,19 @@ fn rotation_metadata_turns_frames_upright() {
         let ccw: i32 = listed.trim().trim_matches(',').parse().unwrap();
         let clockwise = (-ccw).rem_euclid(360);
         let clip = decode_all(&path);
-        assert_eq!(clip.info.rotation_deg, clockwise, "tag rotate={rotate_tag}");
+        assert_eq!(
+            clip.reading.info.rotation_deg, clockwise,
+            "tag rotate={rotate_tag}"
+        );
         let (width, height) = if clockwise == 180 {
             (160, 96)
         } else {
             (96, 160)
         };
-        assert_eq!((clip.info.width, clip.info.height), (width, height));
+        assert_eq!(
+            (clip.reading.info.width, clip.reading.info.height),
+            (width, height)
+        );
         assert_eq!(
             (clip.frames[0].width(), clip.frames[0].height()),
             (width as usize, height as usize)
@@ -289,7 +295,7 @@ fn rotation_metadata_turns_frames_upright() {
             (cx - expected.0).abs() < 1.5 && (cy - expected.1).abs() < 1.5,
             "{clockwise}°: block at ({cx:.1}, {cy:.1}), expected {expected:?}"
         );
-        assert_eq!(clip.preview_rgb.width, width);
+        assert_eq!(clip.reading.preview_rgb.width, width);
     }
     // FFmpeg's own player logic (autorotate) agrees on the 5.1 `rotate=90` tag: it shows the
     // coded picture turned 270° clockwise, block at the bottom left.
@@ -303,7 +309,7 @@ fn rotation_metadata_turns_frames_upright() {
     let shown = output.stdout;
     assert_eq!(shown.len(), 96 * 160);
     assert!(shown[150 * 96 + 10] > 200 && shown[10 * 96 + 85] < 50);
-    assert_eq!(decode_all(&path).info.rotation_deg, 270);
+    assert_eq!(decode_all(&path).reading.info.rotation_deg, 270);
 }
 
 #[test]
@@ -322,9 +328,9 @@ fn window_returns_only_its_frames_and_still_reports_the_whole_clip() {
     let times: Vec<f64> = clip.frames.iter().map(|f| f.t_s).collect();
     assert_eq!(times.len(), 16, "{times:?}");
     assert!((times[0] - 0.5).abs() < 1e-9 && (times[15] - 1.0).abs() < 1e-9);
-    assert_eq!(clip.info.frame_count, 60);
-    assert!((clip.info.measured_fps - 30.0).abs() < 1e-6);
-    assert!((clip.info.duration_s - 2.0).abs() < 0.05);
+    assert_eq!(clip.reading.info.frame_count, 60);
+    assert!((clip.reading.info.measured_fps - 30.0).abs() < 1e-6);
+    assert!((clip.reading.info.duration_s - 2.0).abs() < 0.05);
 
     let beyond = DecodeRequest {
         window: Some(TimeWindow::new(5.0, 6.0).unwrap()),
@@ -363,15 +369,19 @@ fn roi_crops_in_display_pixels_and_scales_down() {
         ..DecodeRequest::default()
     };
     let clip = decode::decode(&path, &DecodeLimits::default(), &request).unwrap();
-    assert_eq!(clip.origin, (100.0, 50.0));
-    assert!((clip.scale - 0.5).abs() < 1e-9, "scale {}", clip.scale);
+    assert_eq!(clip.reading.origin, (100.0, 50.0));
+    assert!(
+        (clip.reading.scale - 0.5).abs() < 1e-9,
+        "scale {}",
+        clip.reading.scale
+    );
     let frame = &clip.frames[0];
     assert_eq!((frame.width(), frame.height()), (80, 60));
     // Same content as the full picture, at the mapped positions.
     let mut error = 0.0;
     for y in 2..58 {
         for x in 2..78 {
-            let (dx, dy) = clip.to_display(x as f64, y as f64);
+            let (dx, dy) = clip.reading.to_display(x as f64, y as f64);
             let reference = full.frames[0].gray.sample(dx, dy).unwrap();
             error += (frame.gray.get(x, y) - reference).abs() as f64;
         }
@@ -381,8 +391,8 @@ fn roi_crops_in_display_pixels_and_scales_down() {
         mean_error < 6.0,
         "ROI content differs from the full frame by {mean_error}"
     );
-    let (wx, wy) = clip.to_working(150.0, 100.0);
-    let (back_x, back_y) = clip.to_display(wx, wy);
+    let (wx, wy) = clip.reading.to_working(150.0, 100.0);
+    let (back_x, back_y) = clip.reading.to_display(wx, wy);
     assert!((back_x - 150.0).abs() < 1e-9 && (back_y - 100.0).abs() < 1e-9);
 
     // The marker (red excess at 0.62 R right of the centre) shows in chroma[1] = R − Y.
@@ -427,10 +437,10 @@ fn roi_on_a_rotated_clip_is_in_display_pixels() {
         ..DecodeRequest::default()
     };
     let clip = decode::decode(&path, &DecodeLimits::default(), &request).unwrap();
-    assert_eq!(clip.origin, (0.0, 100.0));
+    assert_eq!(clip.reading.origin, (0.0, 100.0));
     assert_eq!((clip.frames[0].width(), clip.frames[0].height()), (48, 60));
     let (cx, cy) = bright_centroid(&clip, 128.0);
-    let (dx, dy) = clip.to_display(cx, cy);
+    let (dx, dy) = clip.reading.to_display(cx, cy);
     assert!(
         (dx - 11.5).abs() < 1.5 && (dy - 139.5).abs() < 1.5,
         "block at ({dx}, {dy})"
@@ -462,10 +472,10 @@ fn dropped_and_duplicated_frames_are_counted() {
         dropped.to_str().unwrap(),
     ]);
     let clip = decode_all(&dropped);
-    assert_eq!(clip.info.frame_count, 39);
-    assert_eq!(clip.info.dropped_frames, 1);
-    assert_eq!(clip.info.duplicated_frames, 0);
-    assert!((clip.info.measured_fps - 30.0).abs() < 1e-3);
+    assert_eq!(clip.reading.info.frame_count, 39);
+    assert_eq!(clip.reading.info.dropped_frames, 1);
+    assert_eq!(clip.reading.info.duplicated_frames, 0);
+    assert!((clip.reading.info.measured_fps - 30.0).abs() < 1e-3);
     let gap = clip.frames[10].t_s - clip.frames[9].t_s;
     assert!((gap - 2.0 / 30.0).abs() < 1e-3, "gap {gap}");
 
@@ -484,9 +494,9 @@ fn dropped_and_duplicated_frames_are_counted() {
         frozen.to_str().unwrap(),
     ]);
     let clip = decode_all(&frozen);
-    assert_eq!(clip.info.frame_count, 40);
-    assert_eq!(clip.info.duplicated_frames, 1);
-    assert_eq!(clip.info.dropped_frames, 0);
+    assert_eq!(clip.reading.info.frame_count, 40);
+    assert_eq!(clip.reading.info.duplicated_frames, 1);
+    assert_eq!(clip.reading.info.dropped_frames, 0);
     assert_eq!(clip.frames.len(), 40, "duplicates are still returned");
 }
 
@@ -511,13 +521,14 @@ fn clips_without_timestamps_fall_back_to_the_fps_hint() {
     let clip = decode::decode(&raw, &DecodeLimits::default(), &request).unwrap();
     assert_eq!(clip.frames.len(), 30);
     assert!((clip.frames[12].t_s - 0.5).abs() < 1e-9);
-    assert_eq!(clip.info.measured_fps, 24.0);
+    assert_eq!(clip.reading.info.measured_fps, 24.0);
     assert!(
-        clip.notes
+        clip.reading
+            .notes
             .iter()
             .any(|note| note.contains("timed by their index")),
         "{:?}",
-        clip.notes
+        clip.reading.notes
     );
 }
 
@@ -571,16 +582,19 @@ fn other_codecs_and_containers_decode() {
         run_ffmpeg(&args);
         let clip = decode_all(&path);
         assert_eq!(clip.frames.len(), 30, "{name}");
-        let names = (clip.info.codec.as_str(), clip.info.container.as_str());
+        let names = (
+            clip.reading.info.codec.as_str(),
+            clip.reading.info.container.as_str(),
+        );
         assert_eq!(names, (codec, container), "{name}");
         // Matroska stores milliseconds.
         for (index, frame) in clip.frames.iter().enumerate() {
             let error = (frame.t_s - index as f64 / 30.0).abs();
             assert!(error < 1.5e-3, "{name} frame {index}: {} s", frame.t_s);
         }
-        let fps = clip.info.measured_fps;
+        let fps = clip.reading.info.measured_fps;
         assert!((fps - 30.0).abs() < 0.5, "{name}: {fps} fps");
-        assert_eq!(clip.info.dropped_frames, 0, "{name}");
+        assert_eq!(clip.reading.info.dropped_frames, 0, "{name}");
         let difference = mean_abs_gray_diff(&clip, &reference);
         assert!(
             difference < 4.0,
@@ -621,7 +635,7 @@ fn colour_matrix_and_range_tags_are_honoured() {
         args.push(path.to_str().unwrap());
         run_ffmpeg(&args);
         let clip = decode_all(&path);
-        let preview = &clip.preview_rgb;
+        let preview = &clip.reading.preview_rgb;
         let at = (32 * preview.width as usize + 32) * 3;
         let rgb = &preview.rgb[at..at + 3];
         for (channel, expected) in rgb.iter().zip([192u8, 64, 32]) {
@@ -797,9 +811,12 @@ fn bad_files_get_stable_error_codes() {
         clip.frames.len()
     );
     assert!(
-        clip.notes.iter().any(|note| note.contains("ends early")),
+        clip.reading
+            .notes
+            .iter()
+            .any(|note| note.contains("ends early")),
         "{:?}",
-        clip.notes
+        clip.reading.notes
     );
     let little = cut("little.mp4", &bytes[..bytes.len() * 30 / 100]);
     assert_eq!(code(&little), "corrupt_video");

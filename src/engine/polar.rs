@@ -82,7 +82,7 @@ impl PolarSpectra {
     }
 
     /// This frame's spectra minus `earlier`'s: the spectra of the difference picture.
-    fn minus(&self, earlier: &PolarSpectra) -> PolarSpectra {
+    pub fn minus(&self, earlier: &PolarSpectra) -> PolarSpectra {
         PolarSpectra::new(
             self.spectra
                 .iter()

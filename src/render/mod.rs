@@ -104,7 +104,7 @@ pub fn analysed_frame(
             fps_hint: None,
         },
     )?;
-    Ok((decoded.preview_rgb, decoded.scale))
+    Ok((decoded.reading.preview_rgb, decoded.reading.scale))
 }
 
 /// What [`write_diagnostics`] wrote, per picture: one can fail while the other is written.

@@ -100,27 +100,23 @@ pub struct PreviewImage {
     pub rgb: Vec<u8>,
 }
 
-/// A decoded clip at working resolution.
-///
-/// Memory: each frame holds three `f32` planes, 12 bytes per working pixel (2 MB at 400×434).
+/// What decoding learned about a clip besides its frames.
 #[derive(Debug, Clone)]
-pub struct DecodedClip {
+pub struct ClipReading {
     /// Whole-clip facts (see the module docs for what "whole" covers).
     pub info: ClipInfo,
-    /// Frames whose time lies in the window, upright as displayed, at working resolution.
-    pub frames: Vec<Frame>,
     /// Working pixels per display pixel (≤ 1).
     pub scale: f64,
     /// Display-pixel position of the working picture's top-left corner (the ROI corner, after
     /// aligning it to the chroma grid; else (0, 0)).
     pub origin: (f64, f64),
-    /// The first returned frame in RGB, same size and orientation as its planes.
+    /// The first frame handed over, in RGB, same size and orientation as its planes.
     pub preview_rgb: PreviewImage,
     /// Things a person should know about how the clip was read (damage, timing fallback).
     pub notes: Vec<String>,
 }
 
-impl DecodedClip {
+impl ClipReading {
     /// Display-pixel coordinates of a working-pixel position (pixel centres at integers):
     /// `display = origin + (working + 0.5) / scale − 0.5`.
     pub fn to_display(&self, x: f64, y: f64) -> (f64, f64) {
@@ -136,6 +132,58 @@ impl DecodedClip {
             (x - self.origin.0 + 0.5) * self.scale - 0.5,
             (y - self.origin.1 + 0.5) * self.scale - 0.5,
         )
+    }
+}
+
+/// A decoded clip at working resolution, every frame in memory (for tests and pictures; the
+/// measurement streams its frames through a [`FrameSink`] instead).
+///
+/// Memory: each frame holds three `f32` planes, 12 bytes per working pixel (2 MB at 400×434).
+#[derive(Debug, Clone)]
+pub struct DecodedClip {
+    pub reading: ClipReading,
+    /// Frames whose time lies in the window, upright as displayed, at working resolution.
+    pub frames: Vec<Frame>,
+}
+
+/// What a [`FrameSink`] makes of the next frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Want {
+    Take,
+    /// Not converted at all, which is most of the cost of a frame beyond decoding it.
+    Skip,
+    /// Decode no more frames (the rest of the file is still demuxed for its timestamps).
+    Stop,
+}
+
+/// Where a decode pass hands its frames, one at a time in presentation order, on the
+/// caller's thread. While it works on a frame the decoder runs ahead by a few frames only,
+/// then waits: memory stays bounded whatever the clip's length.
+pub trait FrameSink {
+    /// Whether the frame at `t_s` (inside the request's window) is wanted.
+    fn wants(&mut self, t_s: f64) -> Result<Want, EngineError>;
+    /// Takes one wanted frame.
+    fn take(&mut self, frame: Frame) -> Result<(), EngineError>;
+    /// The clip's timestamps turned out unusable and decoding starts again, timing frames by
+    /// their index: forget every frame taken so far.
+    fn restart(&mut self);
+}
+
+/// Keeps every frame.
+struct Collect(Vec<Frame>);
+
+impl FrameSink for Collect {
+    fn wants(&mut self, _t_s: f64) -> Result<Want, EngineError> {
+        Ok(Want::Take)
+    }
+
+    fn take(&mut self, frame: Frame) -> Result<(), EngineError> {
+        self.0.push(frame);
+        Ok(())
+    }
+
+    fn restart(&mut self) {
+        self.0.clear();
     }
 }
 
@@ -171,12 +219,27 @@ pub fn probe(path: &Path, limits: &DecodeLimits) -> Result<ClipInfo, EngineError
     Ok(source.clip_info(width, height, frame_count, &timeline, 0))
 }
 
-/// Decodes the clip for the pipeline: see the module docs.
+/// Decodes the clip into memory: see the module docs.
 pub fn decode(
     path: &Path,
     limits: &DecodeLimits,
     request: &DecodeRequest,
 ) -> Result<DecodedClip, EngineError> {
+    let mut frames = Collect(Vec::new());
+    let reading = stream(path, limits, request, &mut frames)?;
+    Ok(DecodedClip {
+        reading,
+        frames: frames.0,
+    })
+}
+
+/// Decodes the clip, handing each frame in the request's window to `sink` as it is ready.
+pub fn stream(
+    path: &Path,
+    limits: &DecodeLimits,
+    request: &DecodeRequest,
+    sink: &mut dyn FrameSink,
+) -> Result<ClipReading, EngineError> {
     validate_request(request)?;
     let source = Source::open(path, limits)?;
     let timing = if source.has_timestamps {
@@ -184,14 +247,15 @@ pub fn decode(
     } else {
         fallback_timing(&source, request, "the container carries no timestamps")?
     };
-    match decode_pass(source, limits, request, timing)? {
-        Pass::Done(clip) => Ok(clip),
+    match decode_pass(source, limits, request, timing, sink)? {
+        Pass::Done(reading) => Ok(reading),
         Pass::TimestampsBroken(reason) => {
             // Start again so every frame is timed the same way.
+            sink.restart();
             let source = Source::open(path, limits)?;
             let timing = fallback_timing(&source, request, &reason)?;
-            match decode_pass(source, limits, request, timing)? {
-                Pass::Done(clip) => Ok(clip),
+            match decode_pass(source, limits, request, timing, sink)? {
+                Pass::Done(reading) => Ok(reading),
                 Pass::TimestampsBroken(reason) => Err(EngineError::CorruptVideo(reason)),
             }
         }

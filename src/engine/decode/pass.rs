@@ -11,14 +11,15 @@ use super::demux::{Flow, drive};
 use super::source::{Source, display_size};
 use super::timeline::{Timeline, analyse_timeline};
 use super::{
-    DUPLICATE_MEAN_ABS_DIFF, DecodeRequest, DecodedClip, PreviewImage, Timing, no_frame_error,
+    ClipReading, DUPLICATE_MEAN_ABS_DIFF, DecodeRequest, FrameSink, PreviewImage, Timing, Want,
+    no_frame_error,
 };
 use crate::engine::error::EngineError;
-use crate::engine::image::{Frame, Plane};
+use crate::engine::image::Plane;
 use crate::engine::types::{DecodeLimits, TimeWindow};
 
 pub(super) enum Pass {
-    Done(DecodedClip),
+    Done(ClipReading),
     /// Timestamps turned out unusable; decode again timing frames by index.
     TimestampsBroken(String),
 }
@@ -28,6 +29,7 @@ pub(super) fn decode_pass(
     limits: &DecodeLimits,
     request: &DecodeRequest,
     timing: Timing,
+    sink: &mut dyn FrameSink,
 ) -> Result<Pass, EngineError> {
     // Fail fast on an ROI outside the picture, before decoding anything.
     if let Some(roi) = request.roi
@@ -47,7 +49,8 @@ pub(super) fn decode_pass(
     // splits colour) in decoding order: the decoder's own threads keep the cores busy only
     // part of the time, and converting between packets would stall them. The working frames
     // are allocated here, on the caller's thread, so their memory goes back where it came
-    // from when the caller drops them.
+    // from when the caller drops them. The channel is short: while the sink works on a frame
+    // the decoder gets a few frames ahead, then waits.
     let (sender, receiver) = mpsc::sync_channel::<Decoded>(CONVERSION_QUEUE);
     let failed = AtomicBool::new(false);
     let mut clock = Clock {
@@ -65,8 +68,8 @@ pub(super) fn decode_pass(
         limits,
         rotation: source.rotation,
         plan: None,
-        frames: Vec::new(),
-        skipped_gray: None,
+        sink,
+        previous_gray: None,
         pixel_duplicates: 0,
         preview: None,
     };
@@ -80,18 +83,22 @@ pub(super) fn decode_pass(
                 let Some(decoded) = clock.on_frame(decoded) else {
                     return Ok(Flow::Stop);
                 };
-                // The converter hangs up only after an error, which it reports itself.
+                // The converter hangs up after an error, which it reports itself, or when the sink
+                // has all it needs.
                 Ok(match sender.send(decoded) {
                     Ok(()) => Flow::Continue,
                     Err(_) => Flow::Stop,
                 })
             })
         });
-        let conversion = receiver
-            .iter()
-            .try_for_each(|decoded| converter.take(decoded));
-        if conversion.is_err() {
-            failed.store(true, Ordering::Relaxed);
+        let mut conversion = Ok(Want::Take);
+        for decoded in &receiver {
+            conversion = converter.take(decoded);
+            if !matches!(conversion, Ok(Want::Take | Want::Skip)) {
+                // An error, or a sink with all it needs: the decoder stops decoding.
+                failed.store(true, Ordering::Relaxed);
+                break;
+            }
         }
         drop(receiver);
         let demuxed = decoder
@@ -148,9 +155,8 @@ pub(super) fn decode_pass(
             window.start_s, window.end_s
         )));
     };
-    Ok(Pass::Done(DecodedClip {
+    Ok(Pass::Done(ClipReading {
         info,
-        frames: converter.frames,
         scale: plan.scale,
         origin: plan.origin,
         preview_rgb,
@@ -230,16 +236,17 @@ struct Converter<'a> {
     limits: &'a DecodeLimits,
     rotation: u32,
     plan: Option<Plan>,
-    frames: Vec<Frame>,
-    /// Grey plane of the previous frame when it fell before the window (else it is the last
-    /// kept frame's).
-    skipped_gray: Option<Plane>,
+    sink: &'a mut dyn FrameSink,
+    /// Grey plane of the frame just before, when it was converted: only consecutive frames
+    /// are compared for repeats.
+    previous_gray: Option<Plane>,
     pixel_duplicates: usize,
     preview: Option<PreviewImage>,
 }
 
 impl Converter<'_> {
-    fn take(&mut self, mut decoded: Decoded) -> Result<(), EngineError> {
+    /// Converts one frame for the sink, if it wants it; says what the sink made of it.
+    fn take(&mut self, mut decoded: Decoded) -> Result<Want, EngineError> {
         if self.plan.is_none() {
             self.plan = Some(Plan::new(
                 &decoded.picture,
@@ -248,31 +255,34 @@ impl Converter<'_> {
                 self.limits,
             )?);
         }
+        let want = if decoded.keep {
+            self.sink.wants(decoded.t_s)?
+        } else {
+            Want::Skip
+        };
+        if want != Want::Take {
+            self.previous_gray = None;
+            return Ok(want);
+        }
         let plan = self
             .plan
             .as_mut()
             .expect("the plan is made from the first frame");
         let frame = plan.convert(&mut decoded.picture, decoded.t_s)?;
-        let previous_gray = self
-            .skipped_gray
-            .as_ref()
-            .or_else(|| self.frames.last().map(|kept| &kept.gray));
         if !decoded.same_time
-            && previous_gray
+            && self
+                .previous_gray
+                .as_ref()
                 .is_some_and(|prev| mean_abs_diff(prev, &frame.gray) < DUPLICATE_MEAN_ABS_DIFF)
         {
             self.pixel_duplicates += 1;
         }
-        if decoded.keep {
-            if self.preview.is_none() {
-                self.preview = Some(plan.preview());
-            }
-            self.skipped_gray = None;
-            self.frames.push(frame);
-        } else {
-            self.skipped_gray = Some(frame.gray);
+        self.previous_gray = Some(frame.gray.clone());
+        if self.preview.is_none() {
+            self.preview = Some(plan.preview());
         }
-        Ok(())
+        self.sink.take(frame)?;
+        Ok(Want::Take)
     }
 }
 

@@ -461,6 +461,11 @@ fn rungs(
     let dt = cues.frame_interval;
     let measured_step = chosen.model.omega * dt;
     let allows = |rate: f64| blur_allows(rate, cues);
+    // Whole turns apart, to rounding (a remainder just under 360° is a whole turn too).
+    let whole_turns = |step: f64| {
+        let turns = (step - measured_step) / 360.0;
+        (turns - turns.round()).abs() * 360.0 < 1e-6
+    };
     let mut out: Vec<Rung> = ladder(chosen.model.omega, dt, fold_deg, max_rpm)
         .into_iter()
         .map(|rate| Rung {
@@ -468,7 +473,7 @@ fn rungs(
             score: chosen.score,
             origin: if (rate * dt - measured_step).abs() < 1e-6 {
                 CandidateOrigin::Measured
-            } else if (rate * dt - measured_step).abs() % 360.0 < 1e-6 {
+            } else if whole_turns(rate * dt) {
                 CandidateOrigin::Alias
             } else {
                 CandidateOrigin::Symmetry

@@ -1,11 +1,11 @@
 //! What the pictures and a person checking the answer need, in display pixels.
 
-use crate::engine::decode::DecodedClip;
+use crate::engine::decode::ClipReading;
 use crate::engine::types::{Diagnostics, EllipseParams, TrackSummary};
 
 /// Maps the diagnostics' working-picture geometry (outline, rotation centre, tracks) back to
 /// the clip's display pixels.
-pub(super) fn in_display_pixels(clip: &DecodedClip, working: Diagnostics) -> Diagnostics {
+pub(super) fn in_display_pixels(clip: &ClipReading, working: Diagnostics) -> Diagnostics {
     let scale = clip.scale;
     let to_display = |e: EllipseParams| {
         let (cx, cy) = clip.to_display(e.cx, e.cy);

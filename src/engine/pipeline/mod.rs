@@ -10,11 +10,14 @@
 
 mod answer;
 mod colour;
+mod continuation;
 mod crosscheck;
 mod decision;
 mod diagnostics;
+mod finish;
 mod flags;
 mod geometry;
+mod intake;
 mod methods;
 mod polar_pass;
 mod series;
@@ -27,15 +30,21 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use super::blur::{MotionBlur, motion_blur};
-use super::decode::{self, DecodeRequest, DecodedClip};
+use super::decode::{self, DecodeRequest};
 use super::error::EngineError;
 use super::estimate::{CorrelationCache, Hypothesis, solve_angles, window_rate};
 use super::homography::{PlaneRotation, plane_rotation};
+use super::image::Frame;
 use super::locate::{SweptRegion, swept_region};
 use super::rectify::Rectification;
 use super::track::Tracker;
-use super::types::{Diagnostics, EllipseParams, Flag, MeasureOptions, Measurement, Method, Status};
+use super::types::{
+    ClipInfo, Diagnostics, EllipseParams, Flag, MeasureOptions, Measurement, Method, Status,
+    TimeWindow,
+};
+use continuation::{Continuation, FollowOn};
 use geometry::{ChosenGeometry, choose_geometry};
+use intake::Intake;
 use polar_pass::{PolarOutcome, run_polar};
 use timeline::Timeline;
 use tracks::{TracksOutcome, choose_object_ellipse, run_tracks};
@@ -185,7 +194,7 @@ impl Engine {
         self.tracker.name()
     }
 
-    /// Measures one clip file.
+    /// Measures one clip file, streaming its frames: see [`intake`].
     pub fn measure(
         &self,
         path: &Path,
@@ -194,34 +203,39 @@ impl Engine {
     ) -> Result<Measurement, EngineError> {
         control.checkpoint(0.0)?;
         let started = Instant::now();
-        let clip = decode::decode(
-            path,
-            &options.limits,
-            &DecodeRequest {
-                window: None,
-                roi: options.roi,
-                max_working_side: WORKING_SIDE,
-                fps_hint: options.fps_hint,
-            },
-        )?;
-        let decode_ms = ms(started);
-        let mut measurement = self.measure_decoded(clip, options, control)?;
+        let request = DecodeRequest {
+            window: Intake::decode_window(options),
+            roi: options.roi,
+            max_working_side: WORKING_SIDE,
+            fps_hint: options.fps_hint,
+        };
+        let mut intake = Intake::new(self, options, control);
+        let reading = decode::stream(path, &options.limits, &request, &mut intake)?;
+        let taken = intake.finish()?;
+        let decode_ms = ms(started) - taken.busy_ms;
+        let mut measurement = finish::finish(taken, reading);
         measurement.timings_ms.insert("decode".into(), decode_ms);
         let total: f64 = measurement.timings_ms.values().sum();
         measurement.timings_ms.insert("total".into(), total);
         Ok(measurement)
     }
 
-    /// Measures frames that are already decoded (the stages after `decode`).
-    pub fn measure_decoded(
+    /// Measures an excerpt's frames (the stages after `decode`); also returns what follows
+    /// the chosen speed on through the rest of the clip. The measurement's clip facts and
+    /// its diagnostics in display pixels are filled in once the whole clip is read.
+    fn measure_window(
         &self,
-        mut clip: DecodedClip,
+        frames: Vec<Frame>,
+        window: TimeWindow,
         options: &MeasureOptions,
         control: &JobControl<'_>,
-    ) -> Result<Measurement, EngineError> {
+    ) -> Result<(Measurement, Option<Continuation>), EngineError> {
         let mut timings = Timings::default();
         let mut flags = Vec::new();
-        let timeline = Timeline::new(&mut clip, options, &mut flags)?;
+        let (timeline, repeated) = Timeline::new(frames, window, intake::MAX_WINDOW_FRAMES)?;
+        if repeated > 0 {
+            flags.push(Flag::DuplicatedFrames);
+        }
         control.checkpoint(0.3)?;
         // Where is the object? The swept region works at any speed.
         let swept = timings.time("locate", || swept_region(&timeline.frames));
@@ -267,21 +281,19 @@ impl Engine {
             object,
             geometry,
         };
-        let measurement = self.estimate(&clip, stages, options, timings, flags, control)?;
-        Ok(measurement)
+        self.estimate(stages, options, timings, flags, control)
     }
 
     /// The estimate stage: the measurement on the chosen geometry's whole-clip spectra, each
     /// method's figure, the fused answer, its cross-checks, flags and diagnostics.
     fn estimate(
         &self,
-        clip: &DecodedClip,
         stages: Stages,
         options: &MeasureOptions,
         mut timings: Timings,
         mut flags: Vec<Flag>,
         control: &JobControl<'_>,
-    ) -> Result<Measurement, EngineError> {
+    ) -> Result<(Measurement, Option<Continuation>), EngineError> {
         let Stages {
             timeline,
             swept,
@@ -408,23 +420,39 @@ impl Engine {
         flags.dedup();
         timings.insert("estimate", ms(stage));
 
+        let rotation_centre = geometry
+            .as_ref()
+            .map(|g| g.axis)
+            .or_else(|| object.map(|e| (e.cx, e.cy)));
+        let polar_ring = geometry.as_ref().map(|g| g.correlator.grid.ring);
+        drop(cache);
+        let continuation = match (geometry, answer.rate_deg_s) {
+            (Some(g), Some(rate)) if options.method != Method::Tracks => Continuation::new(
+                FollowOn {
+                    correlator: g.correlator,
+                    rate_deg_s: rate,
+                    fold_deg: polar.as_ref().map_or(360.0, |p| p.fold_deg),
+                    frame_interval: timeline.frame_interval,
+                    points: series.points.clone(),
+                },
+                &timeline.frames,
+            ),
+            _ => None,
+        };
         let working = Diagnostics {
             tracker: self.tracker.name(),
             analysed_frames: timeline.window.len(),
             window: options.window,
             working_scale: 1.0,
             object_ellipse: object,
-            rotation_centre: geometry
-                .as_ref()
-                .map(|g| g.axis)
-                .or_else(|| object.map(|e| (e.cx, e.cy))),
+            rotation_centre,
             tracks: tracks
                 .as_ref()
                 .map(|t| t.summaries.clone())
                 .unwrap_or_default(),
             tracks_total: tracks.as_ref().map_or(0, |t| t.summaries.len()),
             tracks_kept: tracks.as_ref().map_or(0, |t| t.kept),
-            polar_ring: geometry.as_ref().map(|g| g.correlator.grid.ring),
+            polar_ring,
             angle_series: series.points,
             angle_fit: series.fit,
             symmetry_order: symmetry,
@@ -432,8 +460,7 @@ impl Engine {
             view_angle_deg,
             notes,
         };
-        let diagnostics = diagnostics::in_display_pixels(clip, working);
-        Ok(Measurement {
+        let measurement = Measurement {
             rpm: answer.rpm,
             rpm_uncertainty: answer.rpm_uncertainty,
             status: answer.status,
@@ -446,8 +473,10 @@ impl Engine {
             rpm_change_per_s: series.rpm_change_per_s,
             flags,
             timings_ms: timings.0,
-            clip: clip.info.clone(),
-            diagnostics,
-        })
+            // Filled in once the whole clip is read (see `finish`).
+            clip: ClipInfo::default(),
+            diagnostics: working,
+        };
+        Ok((measurement, continuation))
     }
 }

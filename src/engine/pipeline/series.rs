@@ -37,13 +37,18 @@ pub(super) fn angle_series(
         let a_mid = window_angles.iter().sum::<f64>() / window_angles.len() as f64;
         (a_mid - slope * t_mid, slope)
     });
-    let width = (0.4f64).max(7.0 * timeline.frame_interval);
+    let width = profile_width_s(timeline.frame_interval);
     AngleSeries {
         points: times.iter().copied().zip(angles.iter().copied()).collect(),
         fit,
         profile: speed_profile(times, &angles, width),
         rpm_change_per_s: Some(whole.model.alpha * whole.model.omega.signum() / 6.0),
     }
+}
+
+/// The speed profile's window: seven frames, and at least 0.4 s.
+pub(super) fn profile_width_s(frame_interval: f64) -> f64 {
+    (0.4f64).max(7.0 * frame_interval)
 }
 
 /// Linear interpolation in a time series; `None` outside it.

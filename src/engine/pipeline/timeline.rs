@@ -1,20 +1,20 @@
-//! The clip's frames and times as the later stages see them: repeated frames dropped, the
-//! measurement window located, and the frame differences' own times.
+//! The measurement window's frames and times as the later stages see them: repeated frames
+//! dropped, and the frame differences' own times.
 
 use std::ops::Range;
 
 use super::MIN_FRAMES;
-use crate::engine::decode::DecodedClip;
 use crate::engine::error::EngineError;
 use crate::engine::image::Frame;
 use crate::engine::stats::median;
-use crate::engine::types::{Flag, MeasureOptions};
+use crate::engine::types::TimeWindow;
 
 /// Frames with their times, the window's indices and the consecutive differences' times.
 pub(super) struct Timeline {
     pub frames: Vec<Frame>,
     pub times: Vec<f64>,
-    /// Indices of the frames in the measurement window.
+    /// Indices of the frames in the measurement window. The frames after it (the excerpt's
+    /// context) help locate the object and check for a repeat.
     pub window: Range<usize>,
     /// Difference `i` of frames `i` and `i + 1` stands at their midpoint.
     pub diff_times: Vec<f64>,
@@ -25,21 +25,20 @@ pub(super) struct Timeline {
 }
 
 impl Timeline {
-    /// Takes the decoded frames out of `clip`; flags dropped and repeated frames.
+    /// An excerpt's frames, repeated ones dropped, with (up to `window_frames` of) those in
+    /// `window` as the measurement window; also says how many frames were dropped.
     pub fn new(
-        clip: &mut DecodedClip,
-        options: &MeasureOptions,
-        flags: &mut Vec<Flag>,
-    ) -> Result<Self, EngineError> {
-        let frames = drop_repeated_frames(std::mem::take(&mut clip.frames));
-        if frames.len() < clip.info.frame_count || clip.info.duplicated_frames > 0 {
-            flags.push(Flag::DuplicatedFrames);
-        }
-        if clip.info.dropped_frames > 0 {
-            flags.push(Flag::DroppedFrames);
-        }
+        frames: Vec<Frame>,
+        window: TimeWindow,
+        window_frames: usize,
+    ) -> Result<(Self, usize), EngineError> {
+        let received = frames.len();
+        let frames = drop_repeated_frames(frames);
+        let repeated = received - frames.len();
         let times: Vec<f64> = frames.iter().map(|f| f.t_s).collect();
-        let window = window_range(&times, options);
+        let start = times.partition_point(|t| *t < window.start_s - 1e-6);
+        let end = times.partition_point(|t| *t <= window.end_s + 1e-6);
+        let window = start..end.max(start).min(start + window_frames);
         if window.len() < MIN_FRAMES {
             return Err(EngineError::TooFewFrames {
                 found: window.len(),
@@ -50,14 +49,15 @@ impl Timeline {
             .unwrap_or(1.0 / 30.0);
         let diff_times = times.windows(2).map(|w| 0.5 * (w[0] + w[1])).collect();
         let diff_window = window.start..window.end - 1;
-        Ok(Self {
+        let timeline = Self {
             frames,
             times,
             window,
             diff_times,
             diff_window,
             frame_interval,
-        })
+        };
+        Ok((timeline, repeated))
     }
 
     pub fn window_frames(&self) -> &[Frame] {
@@ -105,23 +105,4 @@ fn drop_repeated_frames(frames: Vec<Frame>) -> Vec<Frame> {
         .zip(keep)
         .filter_map(|(frame, keep)| keep.then_some(frame))
         .collect()
-}
-
-/// Indices of the frames inside the requested window (all frames without one).
-fn window_range(times: &[f64], options: &MeasureOptions) -> Range<usize> {
-    match options.window {
-        None => 0..times.len(),
-        Some(w) => {
-            let start = times
-                .iter()
-                .position(|t| *t >= w.start_s - 1e-6)
-                .unwrap_or(times.len());
-            let end = times
-                .iter()
-                .rposition(|t| *t <= w.end_s + 1e-6)
-                .map(|i| i + 1)
-                .unwrap_or(0);
-            start..end.max(start)
-        }
-    }
 }
