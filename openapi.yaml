@@ -75,7 +75,9 @@ paths:
         '422':
           description: |
             The clip cannot be measured (`empty_file`, `corrupt_video`, `clip_too_long`,
-            `too_many_frames`, `too_many_pixels`), the metadata is not JSON
+            `too_many_frames`, `too_many_pixels`), its measurement's memory estimate (from the
+            picture size) is over the service's per-job budget, `--max-job-memory`
+            (`clip_too_demanding`: film at a lower resolution or crop), the metadata is not JSON
             (`metadata_not_json`) or a field is out of range (`invalid_metadata`, with `field`),
             or the `Idempotency-Key` was used for a different upload (`idempotency_key_reused`).
           content: {application/json: {schema: {$ref: '#/components/schemas/ErrorBody'}}}
@@ -749,7 +751,11 @@ components:
               maxItems: 4
         window:
           type: array
-          description: '[start_s, end_s] seconds from the first frame; end may be null (to the end).'
+          description: >-
+            [start_s, end_s] seconds from the first frame; end may be null (to the end). The
+            measurement window; without one it is the clip's first 2 s. It holds at most 96
+            frames (a slow-motion clip fills them sooner). The speed profile still covers the
+            whole clip (or, with a window, the window and 4 s of context).
           items: {type: [number, 'null']}
           minItems: 2
           maxItems: 2
@@ -905,6 +911,9 @@ components:
           items: {$ref: '#/components/schemas/MethodEstimate'}
         profile:
           type: array
+          description: >-
+            Speed over time, from local fits of the angle series: over the whole clip (with a
+            window, over its excerpt), not only the measurement window.
           items:
             type: object
             properties:
@@ -935,9 +944,10 @@ components:
           description: The engine's stage figures.
           properties:
             tracker: {type: string}
-            analysed_frames: {type: integer}
+            analysed_frames: {type: integer, description: Frames in the measurement window.}
             window:
               type: [object, 'null']
+              description: The measurement window, the one asked for or the one chosen.
               properties:
                 start_s: {type: number}
                 end_s: {type: number}
@@ -965,7 +975,9 @@ components:
               items: {type: number}
             angle_series:
               type: array
-              description: '[t_s, degrees] per analysed frame.'
+              description: >-
+                [t_s, degrees] per frame difference, over the whole clip; past the excerpt
+                only the frames used (a slow object in a slow-motion clip skips some).
               items:
                 type: array
                 items: {type: number}

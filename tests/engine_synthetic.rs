@@ -204,6 +204,59 @@ fn a_window_measures_the_speed_inside_it_while_the_object_coasts() {
 }
 
 #[test]
+fn the_profile_follows_a_spin_down_through_the_whole_clip_past_the_excerpt() {
+    // 12 s, 300 → 120 RPM: the measurement keeps only its first seconds' frames; the rest
+    // streams through the series in segments.
+    let spec = SynthSpec {
+        frames: 360,
+        rpm_change_per_s: -15.0,
+        ..base(300.0)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    let window = m.diagnostics.window.expect("the window measured is reported");
+    assert!(window.end_s < 2.5, "{window:?}");
+    assert!(m.diagnostics.analysed_frames <= 96);
+    assert!(relative_error(&m, true_rpm(&spec, Some(window))) < 0.002, "{:?}", m.rpm);
+    let last_t = (spec.frames - 1) as f64 / spec.fps;
+    let (first, last) = (m.profile.first().unwrap(), m.profile.last().unwrap());
+    assert!(first.t_s < 0.5 && last.t_s > last_t - 0.5, "{first:?} {last:?}");
+    for p in &m.profile {
+        assert!((p.rpm - rpm_at(&spec, p.t_s)).abs() < 0.01 * p.rpm, "{p:?}");
+    }
+    let change = m.rpm_change_per_s.expect("speed change is reported");
+    assert!((change + 15.0).abs() < 0.3, "change {change}");
+    let series_end = m.diagnostics.angle_series.last().unwrap().0;
+    assert!(series_end > last_t - 0.1, "series ends at {series_end}");
+}
+
+#[test]
+fn slow_motion_footage_is_measured_on_a_bounded_window_and_followed_on_fewer_frames() {
+    // 240 fps, 40 RPM: 1° per frame, so the series past the window needs only every few
+    // frames; 1.5 s of clip is 360 frames, more than the window may hold.
+    let spec = SynthSpec {
+        fps: 240.0,
+        frames: 360,
+        ..base(40.0)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ok, "{m:?}");
+    assert!(m.diagnostics.analysed_frames <= 96);
+    let window = m.diagnostics.window.unwrap();
+    assert!(relative_error(&m, true_rpm(&spec, Some(window))) < 0.002, "{:?}", m.rpm);
+    let past_window: Vec<f64> = m
+        .diagnostics
+        .angle_series
+        .iter()
+        .map(|p| p.0)
+        .filter(|t| *t > window.end_s + 0.5)
+        .collect();
+    let spacing = (past_window.last().unwrap() - past_window[0]) / (past_window.len() - 1) as f64;
+    assert!(spacing > 1.5 / spec.fps, "frames past the window {spacing} s apart");
+    let last = m.profile.last().unwrap();
+    assert!(last.t_s > 1.2 && (last.rpm - 40.0).abs() < 0.4, "{:?}", m.profile);
+}
+
+#[test]
 fn a_symmetric_object_well_inside_the_sampling_limit_is_settled_by_the_frames() {
     // 20°/frame of a 3-fold object: every other speed giving these frames turns at least
     // 100°/frame the other way.

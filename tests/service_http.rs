@@ -9,8 +9,9 @@ use std::time::Duration;
 use serde_json::Value;
 use service_support::*;
 use spinrate::engine::image::Frame;
+use spinrate::engine::memory::measurement_memory;
 use spinrate::engine::track::LucasKanade;
-use spinrate::engine::{Engine, EngineError, Track, Tracker};
+use spinrate::engine::{ClipInfo, Engine, EngineError, Track, Tracker};
 use spinrate::service::Components;
 
 const FINISH_LIMIT: Duration = Duration::from_secs(120);
@@ -261,6 +262,50 @@ async fn every_bad_input_gets_a_clear_error_and_nothing_is_stored() {
     // And a good clip is still accepted.
     let accepted = upload_bytes(client, base, good, "good.mp4", Some(r#"{"fps": 30}"#), None).await;
     assert_eq!(accepted.status(), 202);
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_clip_over_the_job_memory_budget_is_refused_and_nothing_is_stored() {
+    // Just under what the shortest 320×320 clip needs, so the synthetic clip exceeds it
+    // whatever frame count the probe reports; the 768 MiB default takes it (other tests).
+    let smallest = ClipInfo {
+        width: 320,
+        height: 320,
+        frame_count: 1,
+        ..ClipInfo::default()
+    };
+    let budget = measurement_memory(&smallest).total - 1;
+    let server = TestServer::start(
+        |c| {
+            c.workers = 0;
+            c.max_job_memory = budget;
+        },
+        Components::standard(),
+    )
+    .await;
+    let (client, base) = (&server.client, server.base.as_str());
+    let clips = tempfile::tempdir().unwrap();
+    let clip = clip(clips.path(), "spin.mp4", 60.0, 30);
+
+    let error = expect_error(upload(client, base, &clip, None).await, 422).await;
+    assert_eq!(error["code"], "clip_too_demanding", "{error}");
+    let message = error["message"].as_str().unwrap();
+    assert!(
+        message.contains("MiB") && message.contains("lower resolution"),
+        "{message}"
+    );
+
+    assert_eq!(
+        list_jobs(client, base, "").await["jobs"],
+        serde_json::json!([])
+    );
+    assert_eq!(server.stored_files(), Vec::<std::path::PathBuf>::new());
+    let metrics = metrics(client, base).await;
+    assert!(
+        metrics.contains("spinrate_uploads_rejected_total{code=\"clip_too_demanding\"} 1"),
+        "{metrics}"
+    );
     server.shutdown().await;
 }
 

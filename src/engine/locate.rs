@@ -4,6 +4,7 @@
 //! moments give the object's ellipse (centre, axis ratio, orientation) at any speed.
 
 use nalgebra::Matrix2;
+use rayon::prelude::*;
 
 use super::fit::normalise_orientation;
 use super::image::{Frame, Plane};
@@ -19,42 +20,39 @@ pub fn temporal_spread(frames: &[Frame], max_samples: usize) -> Plane {
     let step = (frames.len() / max_samples.max(1)).max(1);
     let sampled: Vec<&Frame> = frames.iter().step_by(step).collect();
     let n = sampled.len() as f32;
-    // Pixels are independent: bands of the picture go to the available cores.
+    // Pixels are independent: bands of the picture go to the shared pool's threads.
     let band = (w * h).div_ceil(super::parallel::threads()).max(1);
     let mut data = vec![0.0f32; w * h];
-    std::thread::scope(|scope| {
-        for (index, out) in data.chunks_mut(band).enumerate() {
-            let sampled = &sampled;
-            scope.spawn(move || {
-                let range = index * band..index * band + out.len();
-                let mut sums = [
-                    vec![0.0f32; out.len()],
-                    vec![0.0f32; out.len()],
-                    vec![0.0f32; out.len()],
-                ];
-                let mut sum_sq = vec![0.0f32; out.len()];
-                for frame in sampled {
-                    for (channel, plane) in [&frame.gray, &frame.chroma[0], &frame.chroma[1]]
-                        .into_iter()
-                        .enumerate()
+    data.par_chunks_mut(band)
+        .enumerate()
+        .for_each(|(index, out)| {
+            let range = index * band..index * band + out.len();
+            let mut sums = [
+                vec![0.0f32; out.len()],
+                vec![0.0f32; out.len()],
+                vec![0.0f32; out.len()],
+            ];
+            let mut sum_sq = vec![0.0f32; out.len()];
+            for frame in &sampled {
+                for (channel, plane) in [&frame.gray, &frame.chroma[0], &frame.chroma[1]]
+                    .into_iter()
+                    .enumerate()
+                {
+                    for ((s, q), v) in sums[channel]
+                        .iter_mut()
+                        .zip(sum_sq.iter_mut())
+                        .zip(&plane.data[range.clone()])
                     {
-                        for ((s, q), v) in sums[channel]
-                            .iter_mut()
-                            .zip(sum_sq.iter_mut())
-                            .zip(&plane.data[range.clone()])
-                        {
-                            *s += v;
-                            *q += v * v;
-                        }
+                        *s += v;
+                        *q += v * v;
                     }
                 }
-                for (i, value) in out.iter_mut().enumerate() {
-                    let mean_sq: f32 = sums.iter().map(|s| (s[i] / n).powi(2)).sum();
-                    *value = (sum_sq[i] / n - mean_sq).max(0.0).sqrt();
-                }
-            });
-        }
-    });
+            }
+            for (i, value) in out.iter_mut().enumerate() {
+                let mean_sq: f32 = sums.iter().map(|s| (s[i] / n).powi(2)).sum();
+                *value = (sum_sq[i] / n - mean_sq).max(0.0).sqrt();
+            }
+        });
     Plane {
         width: w,
         height: h,

@@ -13,6 +13,7 @@ pub mod fit;
 pub mod homography;
 pub mod image;
 pub mod locate;
+pub mod memory;
 pub mod onnx_flow;
 pub mod parallel;
 pub mod pipeline;

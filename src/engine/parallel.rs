@@ -1,45 +1,17 @@
-//! Splitting independent work over the cores: one scoped thread per core, each taking every
-//! n-th item (so work that grows or shrinks along the items is shared evenly), results in the
-//! items' order.
+//! Splitting independent work over the cores: rayon's one global pool, bounded by the cores
+//! and shared by every measurement running at once (the service's workers do not each start
+//! their own threads), results in the items' order.
 
-/// Threads one measurement uses (the service runs several measurements at once, so no more
-/// than a few).
+use rayon::prelude::*;
+
+/// Threads of the shared pool.
 pub fn threads() -> usize {
-    std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
-        .clamp(1, 8)
+    rayon::current_num_threads()
 }
 
-/// `f` of every item, in order, the items dealt out over [`threads`] like cards.
-pub fn map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    let workers = threads().min(items.len()).max(1);
-    std::thread::scope(|scope| {
-        let f = &f;
-        let handles: Vec<_> = (0..workers)
-            .map(|first| {
-                scope.spawn(move || {
-                    items
-                        .iter()
-                        .skip(first)
-                        .step_by(workers)
-                        .map(f)
-                        .collect::<Vec<R>>()
-                })
-            })
-            .collect();
-        let mut dealt: Vec<_> = handles
-            .into_iter()
-            .map(|h| h.join().expect("worker threads do not panic").into_iter())
-            .collect();
-        (0..items.len())
-            .map(|i| {
-                dealt[i % workers]
-                    .next()
-                    .expect("every worker returns its share")
-            })
-            .collect()
-    })
+/// `f` of every item, in order.
+pub fn map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync + Send) -> Vec<R> {
+    items.par_iter().map(f).collect()
 }
 
 #[cfg(test)]

@@ -31,6 +31,7 @@ use super::queue::JobQueue;
 use super::store::{CancelOutcome, NewJob, Store};
 use super::upload::{self, Upload};
 use super::worker::WorkerBoard;
+use crate::engine::memory::measurement_memory;
 use crate::engine::{ClipInfo, EngineError};
 use crate::guidance::assess_upload;
 
@@ -276,6 +277,7 @@ async fn receive_job(state: &AppState, request: Request) -> Result<Response, Api
     }
 
     let clip_info = probe(state, &upload).await?;
+    check_memory(&clip_info, shared.config.max_job_memory)?;
     upload.metadata.check_against_clip(&clip_info)?;
     let warnings = assess_upload(&upload.metadata.upload_facts(&clip_info));
 
@@ -396,6 +398,21 @@ async fn probe(state: &AppState, upload: &Upload) -> Result<ClipInfo, ApiError> 
     blocking(move || crate::engine::decode::probe(&path, &limits))
         .await?
         .map_err(ApiError::BadClip)
+}
+
+/// Refused here, before queueing, so a clip a worker cannot afford never takes a queue slot
+/// or runs the worker out of memory half-way.
+fn check_memory(clip: &ClipInfo, budget: u64) -> Result<(), ApiError> {
+    let estimate = measurement_memory(clip).total;
+    if estimate > budget {
+        return Err(ApiError::ClipTooDemanding {
+            width: clip.width,
+            height: clip.height,
+            estimate,
+            budget,
+        });
+    }
+    Ok(())
 }
 
 fn queue_full(state: &AppState) -> ApiError {

@@ -4,8 +4,9 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use crate::engine::DecodeLimits;
+use crate::engine::memory::measurement_memory;
 use crate::engine::onnx_flow::TrackerChoice;
+use crate::engine::{ClipInfo, DecodeLimits};
 
 /// Log line format on stderr.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -62,6 +63,13 @@ pub struct ServeArgs {
     #[arg(long, env = "SPINRATE_MAX_PIXELS", default_value_t = DecodeLimits::default().max_pixels)]
     pub max_pixels: u64,
 
+    /// Memory one measurement may use: a clip whose estimate (from its picture size, worked
+    /// out before decoding) exceeds it is refused at upload with `clip_too_demanding`. Bytes,
+    /// or with a unit: `800MB`, `512MiB`, `1GiB`.
+    #[arg(long, env = "SPINRATE_MAX_JOB_MEMORY", value_name = "BYTES",
+          default_value = DEFAULT_MAX_JOB_MEMORY_TEXT, value_parser = parse_bytes)]
+    pub max_job_memory: u64,
+
     /// Log format on stderr (the level comes from RUST_LOG, default `info`).
     #[arg(long, env = "SPINRATE_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
@@ -83,6 +91,8 @@ pub struct Config {
     pub job_timeout: Duration,
     pub shutdown_grace: Duration,
     pub limits: DecodeLimits,
+    /// Bytes one measurement may use (see [`measurement_memory`]).
+    pub max_job_memory: u64,
     pub log_format: LogFormat,
 }
 
@@ -110,6 +120,7 @@ impl Config {
         if args.max_pixels == 0 {
             return Err("--max-pixels must be at least 1".into());
         }
+        check_job_memory(args.max_job_memory)?;
         let max_clip = seconds(args.max_clip_seconds, "max-clip-seconds")?;
         let workers = args.workers.unwrap_or_else(default_workers);
         Ok(Self {
@@ -125,6 +136,7 @@ impl Config {
                 max_frames: args.max_frames,
                 max_pixels: args.max_pixels,
             },
+            max_job_memory: args.max_job_memory,
             log_format: args.log_format,
         })
     }
@@ -141,6 +153,7 @@ impl Config {
             job_timeout: Duration::from_secs_f64(DEFAULT_JOB_TIMEOUT_SECS),
             shutdown_grace: Duration::from_secs_f64(DEFAULT_SHUTDOWN_GRACE_SECS),
             limits: DecodeLimits::default(),
+            max_job_memory: DEFAULT_MAX_JOB_MEMORY,
             log_format: LogFormat::Text,
         }
     }
@@ -150,7 +163,119 @@ const DEFAULT_QUEUE_CAPACITY: usize = 64;
 const DEFAULT_MAX_UPLOAD_BYTES: u64 = 200 * 1024 * 1024;
 const DEFAULT_JOB_TIMEOUT_SECS: f64 = 300.0;
 const DEFAULT_SHUTDOWN_GRACE_SECS: f64 = 30.0;
+const DEFAULT_MAX_JOB_MEMORY: u64 = 768 * MIB;
+const DEFAULT_MAX_JOB_MEMORY_TEXT: &str = "768MiB";
+const MIB: u64 = 1 << 20;
 
 pub(super) fn default_workers() -> usize {
     std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+}
+
+/// A budget below what the smallest clip needs would refuse every upload: most likely a
+/// unit left off (`768` is bytes, not MiB), so it is refused at start-up instead.
+fn check_job_memory(budget: u64) -> Result<(), String> {
+    let smallest = ClipInfo {
+        width: 1,
+        height: 1,
+        frame_count: 1,
+        ..ClipInfo::default()
+    };
+    let floor = measurement_memory(&smallest).total;
+    if budget < floor {
+        return Err(format!(
+            "--max-job-memory {budget} bytes is less than any measurement needs (at least {:.1} \
+             MiB); give a unit, e.g. 768MiB",
+            floor as f64 / MIB as f64
+        ));
+    }
+    Ok(())
+}
+
+/// A byte count, plain (`805306368`) or with a unit: decimal `KB`, `MB`, `GB`, `TB` or binary
+/// `KiB`, `MiB`, `GiB`, `TiB` (any case, a space allowed before the unit).
+fn parse_bytes(text: &str) -> Result<u64, String> {
+    let text = text.trim();
+    let digits = text
+        .find(|c: char| !c.is_ascii_digit())
+        .unwrap_or(text.len());
+    let (number, unit) = text.split_at(digits);
+    let number: u64 = number
+        .parse()
+        .map_err(|_| format!("{text:?} is not a whole number of bytes (e.g. 512MiB, 1GiB)"))?;
+    let scale: u64 = match unit.trim().to_ascii_lowercase().as_str() {
+        "" | "b" => 1,
+        "kb" => 1_000,
+        "mb" => 1_000_000,
+        "gb" => 1_000_000_000,
+        "tb" => 1_000_000_000_000,
+        "kib" => 1 << 10,
+        "mib" => 1 << 20,
+        "gib" => 1 << 30,
+        "tib" => 1 << 40,
+        other => {
+            return Err(format!(
+                "{text:?}: unknown unit {other:?}; give a whole number with B, KB, MB, GB, TB, \
+                 KiB, MiB, GiB or TiB"
+            ));
+        }
+    };
+    number
+        .checked_mul(scale)
+        .ok_or_else(|| format!("{text:?} is more bytes than fit in 64 bits"))
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Parser)]
+    struct Serve {
+        #[command(flatten)]
+        args: ServeArgs,
+    }
+
+    fn serve(flags: &[&str]) -> Result<Config, String> {
+        let argv = std::iter::once("serve").chain(flags.iter().copied());
+        let args = Serve::try_parse_from(argv).map_err(|e| e.to_string())?.args;
+        Config::parse(args)
+    }
+
+    #[test]
+    fn byte_counts_take_decimal_and_binary_units() {
+        assert_eq!(parse_bytes("805306368"), Ok(768 << 20));
+        assert_eq!(parse_bytes("512MiB"), Ok(512 << 20));
+        assert_eq!(parse_bytes("1GiB"), Ok(1 << 30));
+        assert_eq!(parse_bytes("800MB"), Ok(800_000_000));
+        assert_eq!(parse_bytes(" 2 gib "), Ok(2 << 30));
+        assert_eq!(parse_bytes("10b"), Ok(10));
+    }
+
+    #[test]
+    fn malformed_byte_counts_are_refused() {
+        for text in ["", "MiB", "1.5GiB", "-1", "12 apples", "20000000TiB"] {
+            assert!(parse_bytes(text).is_err(), "{text:?} was accepted");
+        }
+    }
+
+    #[test]
+    fn the_job_memory_budget_defaults_to_768_mib() {
+        assert_eq!(
+            parse_bytes(DEFAULT_MAX_JOB_MEMORY_TEXT),
+            Ok(DEFAULT_MAX_JOB_MEMORY)
+        );
+        assert_eq!(serve(&[]).unwrap().max_job_memory, DEFAULT_MAX_JOB_MEMORY);
+        let set = serve(&["--max-job-memory", "1GiB"]).unwrap();
+        assert_eq!(set.max_job_memory, 1 << 30);
+    }
+
+    #[test]
+    fn a_job_memory_budget_no_clip_fits_in_is_refused() {
+        for budget in ["0", "768"] {
+            let error = serve(&["--max-job-memory", budget]).unwrap_err();
+            assert!(error.contains("--max-job-memory"), "{error}");
+        }
+        assert!(serve(&["--max-job-memory", "12 apples"]).is_err());
+    }
 }

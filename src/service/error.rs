@@ -42,6 +42,13 @@ pub enum ApiError {
     },
     /// The probe refused the clip.
     BadClip(EngineError),
+    /// Measuring the clip would need more memory than a job may use (bytes).
+    ClipTooDemanding {
+        width: u32,
+        height: u32,
+        estimate: u64,
+        budget: u64,
+    },
     QueueFull {
         retry_after: Duration,
     },
@@ -74,7 +81,8 @@ impl ApiError {
             }
             Self::IdempotencyKeyReused
             | Self::MetadataNotJson(_)
-            | Self::InvalidMetadata { .. } => StatusCode::UNPROCESSABLE_ENTITY,
+            | Self::InvalidMetadata { .. }
+            | Self::ClipTooDemanding { .. } => StatusCode::UNPROCESSABLE_ENTITY,
             Self::BadClip(error) => match error {
                 EngineError::NotAVideo(_)
                 | EngineError::NoVideoStream
@@ -107,6 +115,7 @@ impl ApiError {
             Self::InvalidMetadata { .. } => "invalid_metadata",
             Self::BadClip(error) if error.is_bad_input() => error.code(),
             Self::BadClip(_) | Self::Internal(_) => "internal_error",
+            Self::ClipTooDemanding { .. } => "clip_too_demanding",
             Self::QueueFull { .. } => "queue_full",
             Self::ShuttingDown => "shutting_down",
             Self::JobAlreadyFinished(_) => "job_already_finished",
@@ -146,6 +155,18 @@ impl ApiError {
             Self::BadClip(_) | Self::Internal(_) => {
                 "internal error; the details are in the server log".into()
             }
+            Self::ClipTooDemanding {
+                width,
+                height,
+                estimate,
+                budget,
+            } => format!(
+                "measuring a {width}×{height} clip needs about {:.1} MiB, more than this \
+                 service's budget of {:.1} MiB per job; film at a lower resolution, or crop the \
+                 video to the spinning object",
+                mib(*estimate),
+                mib(*budget)
+            ),
             Self::QueueFull { .. } => "the job queue is full; retry after the given delay".into(),
             Self::ShuttingDown => "the service is shutting down; retry shortly".into(),
             Self::JobAlreadyFinished(status) => format!("the job has already finished ({status})"),
@@ -168,6 +189,10 @@ impl ApiError {
             _ => None,
         }
     }
+}
+
+fn mib(bytes: u64) -> f64 {
+    bytes as f64 / f64::from(1u32 << 20)
 }
 
 impl From<StoreError> for ApiError {

@@ -173,6 +173,7 @@ pub async fn start(config: Config, components: Components) -> Result<RunningServ
         %addr,
         workers = config.workers,
         queue_capacity = config.queue_capacity,
+        max_job_memory_bytes = config.max_job_memory,
         data_dir = %config.data_dir.display(),
         "serving"
     );

@@ -17,12 +17,14 @@ pub(super) fn finish(taken: Taken, reading: ClipReading) -> Measurement {
         mut measurement,
         continuation,
         repeated,
+        series_ms,
         ..
     } = taken;
     if let Some(continuation) = continuation {
         let started = Instant::now();
         extend_series(&mut measurement, continuation);
-        measurement.timings_ms.insert("series".into(), ms(started));
+        let total = series_ms + ms(started);
+        measurement.timings_ms.insert("series".into(), total);
     }
     let info = &reading.info;
     if repeated > 0 || info.duplicated_frames > 0 {

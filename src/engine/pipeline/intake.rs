@@ -14,7 +14,7 @@ use crate::engine::image::Frame;
 use crate::engine::types::{MeasureOptions, Measurement, TimeWindow};
 
 /// Without a window the measurement window is the clip's first this many seconds…
-pub const AUTO_WINDOW_S: f64 = 2.0;
+const AUTO_WINDOW_S: f64 = 2.0;
 /// …and any window holds at most this many frames (a high frame rate fills it sooner): the
 /// tracker's and the geometry search's cost is that of this many frames at most.
 pub const MAX_WINDOW_FRAMES: usize = 96;
@@ -22,8 +22,8 @@ pub const MAX_WINDOW_FRAMES: usize = 96;
 /// object must sweep enough of its disc for its outline to be found (a card at 10 RPM sweeps
 /// 60° in a 1 s window, and its outline from that alone came out wrong), and a repeat of its
 /// picture must fall inside for the cross-check to see it.
-pub const EXCERPT_BEFORE_S: f64 = 0.5;
-pub const EXCERPT_S: f64 = 4.0;
+const EXCERPT_BEFORE_S: f64 = 0.5;
+const EXCERPT_S: f64 = 4.0;
 /// Frames in the excerpt at most (its memory, about 0.7 MB each at the working size).
 pub const MAX_EXCERPT_FRAMES: usize = 128;
 /// Mean absolute grey difference under which a frame past the window repeats its predecessor.
@@ -39,13 +39,15 @@ pub(super) struct Taken {
     pub repeated: usize,
     /// Time spent measuring rather than waiting for frames, ms.
     pub busy_ms: f64,
+    /// The part of it spent on the series past the excerpt, ms.
+    pub series_ms: f64,
 }
 
 /// The window measured, and what comes after it.
 enum Stage {
     Window(Vec<Frame>),
     /// The window is measured; later frames extend its series (when there is one to extend).
-    Following(Box<Measurement>, Option<Continuation>),
+    Following(Box<Measurement>, Option<Box<Continuation>>),
 }
 
 pub(super) struct Intake<'a> {
@@ -59,6 +61,7 @@ pub(super) struct Intake<'a> {
     last_gray: Option<Vec<f32>>,
     repeated: usize,
     busy_ms: f64,
+    series_ms: f64,
 }
 
 impl<'a> Intake<'a> {
@@ -76,6 +79,7 @@ impl<'a> Intake<'a> {
             last_gray: None,
             repeated: 0,
             busy_ms: 0.0,
+            series_ms: 0.0,
         }
     }
 
@@ -122,7 +126,7 @@ impl<'a> Intake<'a> {
                 .measure_window(frames, window, self.options, self.control)?;
         let auto = TimeWindow::new(first, window.end_s.min(last).max(first + 1e-6)).ok();
         measurement.diagnostics.window = self.options.window.or(auto);
-        self.stage = Stage::Following(Box::new(measurement), continuation);
+        self.stage = Stage::Following(Box::new(measurement), continuation.map(Box::new));
         self.busy_ms += ms(started);
         Ok(())
     }
@@ -148,9 +152,10 @@ impl<'a> Intake<'a> {
         };
         Ok(Taken {
             measurement: *measurement,
-            continuation,
+            continuation: continuation.map(|c| *c),
             repeated: self.repeated,
             busy_ms: self.busy_ms,
+            series_ms: self.series_ms,
         })
     }
 }
@@ -194,6 +199,7 @@ impl FrameSink for Intake<'_> {
                     continuation.push(&frame);
                 }
                 self.busy_ms += ms(started);
+                self.series_ms += ms(started);
             }
             Stage::Following(_, None) => {}
         }

@@ -45,6 +45,7 @@ use super::types::{
 use continuation::{Continuation, FollowOn};
 use geometry::{ChosenGeometry, choose_geometry};
 use intake::Intake;
+pub use intake::{MAX_EXCERPT_FRAMES, MAX_WINDOW_FRAMES};
 use polar_pass::{PolarOutcome, run_polar};
 use timeline::Timeline;
 use tracks::{TracksOutcome, choose_object_ellipse, run_tracks};

@@ -56,6 +56,7 @@ const ERROR_SLOT = {
 const VIDEO_ERRORS = new Set([
   "missing_video", "upload_too_large", "not_a_video", "no_video_stream", "unsupported_codec",
   "empty_file", "corrupt_video", "clip_too_long", "too_many_frames", "too_many_pixels",
+  "clip_too_demanding",
 ]);
 
 const state = {
