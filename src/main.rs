@@ -3,10 +3,11 @@ fn main() {
     std::process::exit(spinrate::cli::main());
 }
 
-/// At most two glibc malloc arenas. The engine spreads work over short-lived threads, and
-/// glibc gives each one an arena that keeps what it frees: a long-running service or
-/// benchmark then holds far more memory than one measurement needs (measured on the DGBP
-/// bench: 305 MiB peak with the default, 262 MiB with two; one clip alone needs ~250 MiB).
+/// At most two glibc malloc arenas. glibc gives each thread that allocates (the decoder's,
+/// the shared pool's, the service's workers) an arena that keeps what it frees: a
+/// long-running service or benchmark then holds far more memory than one measurement needs
+/// (measured on the DGBP bench before frames were streamed: 305 MiB peak with the default,
+/// 262 MiB with two).
 fn limit_malloc_arenas() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {

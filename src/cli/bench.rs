@@ -1,4 +1,5 @@
 //! `spinrate bench CLIP|DIR…`: wall time of each stage and of the bare decode, per clip.
+//! `spinrate bench --scaling`: the synthetic scaling set against its bars (see `scaling`).
 //!
 //! Speed targets are checked here, by figures a person reads, never by timed tests.
 
@@ -9,9 +10,9 @@ use crate::engine::stats::median;
 use crate::engine::{Method, TimeWindow, decode};
 
 #[derive(Debug, clap::Args)]
+#[command(group(clap::ArgGroup::new("clips").required(true).args(["inputs", "scaling"])))]
 pub struct BenchArgs {
-    /// Clips, or folders whose video files are all benchmarked.
-    #[arg(required = true)]
+    /// Clips, or folders whose video files are all benchmarked (or give --scaling).
     pub inputs: Vec<PathBuf>,
     #[arg(long, value_parser = TimeWindow::parse)]
     pub window: Option<TimeWindow>,
@@ -23,6 +24,20 @@ pub struct BenchArgs {
     /// Benchmark at most this many clips.
     #[arg(long)]
     pub limit: Option<usize>,
+    /// Instead of given clips, synthesise the scaling set (720p to 2160p, 30 to 240 fps, 3 to
+    /// 60 s, one spin-down) and check each measurement's time, peak memory and accuracy
+    /// against the bars; exits 1 when a bar is missed.
+    #[arg(long, conflicts_with_all = ["window", "method", "limit"])]
+    pub scaling: bool,
+    // `conflicts_with = "inputs"` rather than `requires = "scaling"`: a flag's default value
+    // (false) already satisfies `requires`, and the group above leaves only --scaling.
+    /// With --scaling: leave out the 60 s clip, whose synthesis alone takes minutes.
+    #[arg(long, conflicts_with = "inputs")]
+    pub quick: bool,
+    /// With --scaling: the folder the synthetic clips are cached in
+    /// [default: target/scaling-clips].
+    #[arg(long, value_name = "DIR", conflicts_with = "inputs")]
+    pub clips_dir: Option<PathBuf>,
 }
 
 const STAGES: [&str; 8] = [
@@ -72,6 +87,12 @@ fn peak_rss_mib() -> Option<f64> {
 }
 
 pub fn run(args: BenchArgs) -> i32 {
+    if args.scaling {
+        let dir = args
+            .clips_dir
+            .unwrap_or_else(|| PathBuf::from(super::scaling::DEFAULT_CLIPS_DIR));
+        return super::scaling::run(&dir, args.quick, args.repeat);
+    }
     let mut clips = collect_clips(&args.inputs);
     if let Some(limit) = args.limit {
         clips.truncate(limit);

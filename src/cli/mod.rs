@@ -6,6 +6,7 @@ pub mod bench;
 pub mod estimate;
 pub mod eval;
 pub mod loadtest;
+pub mod scaling;
 pub mod synth;
 
 /// File extensions (lower case) taken for video files: `bench` picks them out of folders,
