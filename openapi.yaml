@@ -753,7 +753,7 @@ components:
           type: array
           description: >-
             [start_s, end_s] seconds from the first frame; end may be null (to the end). The
-            measurement window; without one it is the clip's first 2 s. It holds at most 96
+            measurement window; without one it is the clip's first 1.5 s. It holds at most 64
             frames (a slow-motion clip fills them sooner). The speed profile still covers the
             whole clip (or, with a window, the window and 4 s of context).
           items: {type: [number, 'null']}

@@ -213,13 +213,23 @@ fn the_profile_follows_a_spin_down_through_the_whole_clip_past_the_excerpt() {
         ..base(300.0)
     };
     let m = measure(&spec, &MeasureOptions::default());
-    let window = m.diagnostics.window.expect("the window measured is reported");
+    let window = m
+        .diagnostics
+        .window
+        .expect("the window measured is reported");
     assert!(window.end_s < 2.5, "{window:?}");
-    assert!(m.diagnostics.analysed_frames <= 96);
-    assert!(relative_error(&m, true_rpm(&spec, Some(window))) < 0.002, "{:?}", m.rpm);
+    assert!(m.diagnostics.analysed_frames <= 64);
+    assert!(
+        relative_error(&m, true_rpm(&spec, Some(window))) < 0.002,
+        "{:?}",
+        m.rpm
+    );
     let last_t = (spec.frames - 1) as f64 / spec.fps;
     let (first, last) = (m.profile.first().unwrap(), m.profile.last().unwrap());
-    assert!(first.t_s < 0.5 && last.t_s > last_t - 0.5, "{first:?} {last:?}");
+    assert!(
+        first.t_s < 0.5 && last.t_s > last_t - 0.5,
+        "{first:?} {last:?}"
+    );
     for p in &m.profile {
         assert!((p.rpm - rpm_at(&spec, p.t_s)).abs() < 0.01 * p.rpm, "{p:?}");
     }
@@ -240,9 +250,13 @@ fn slow_motion_footage_is_measured_on_a_bounded_window_and_followed_on_fewer_fra
     };
     let m = measure(&spec, &MeasureOptions::default());
     assert_eq!(m.status, Status::Ok, "{m:?}");
-    assert!(m.diagnostics.analysed_frames <= 96);
+    assert!(m.diagnostics.analysed_frames <= 64);
     let window = m.diagnostics.window.unwrap();
-    assert!(relative_error(&m, true_rpm(&spec, Some(window))) < 0.002, "{:?}", m.rpm);
+    assert!(
+        relative_error(&m, true_rpm(&spec, Some(window))) < 0.002,
+        "{:?}",
+        m.rpm
+    );
     let past_window: Vec<f64> = m
         .diagnostics
         .angle_series
@@ -251,9 +265,16 @@ fn slow_motion_footage_is_measured_on_a_bounded_window_and_followed_on_fewer_fra
         .filter(|t| *t > window.end_s + 0.5)
         .collect();
     let spacing = (past_window.last().unwrap() - past_window[0]) / (past_window.len() - 1) as f64;
-    assert!(spacing > 1.5 / spec.fps, "frames past the window {spacing} s apart");
+    assert!(
+        spacing > 1.5 / spec.fps,
+        "frames past the window {spacing} s apart"
+    );
     let last = m.profile.last().unwrap();
-    assert!(last.t_s > 1.2 && (last.rpm - 40.0).abs() < 0.4, "{:?}", m.profile);
+    assert!(
+        last.t_s > 1.2 && (last.rpm - 40.0).abs() < 0.4,
+        "{:?}",
+        m.profile
+    );
 }
 
 #[test]
@@ -525,4 +546,26 @@ fn a_sharp_card_in_4k_is_not_taken_for_a_blurred_fast_one() {
     };
     let m = measure(&spec, &MeasureOptions::default());
     assert!((m.candidates[0].rpm - 3.0).abs() < 0.05 * 3.0, "{m:?}");
+}
+
+#[test]
+fn estimate_ends_cleanly_when_its_reader_stops_early() {
+    // `spinrate estimate --json clip | head -c 10`: the pipe closes before the answer is
+    // written, which used to panic ("failed printing to stdout", exit 101).
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("clip.mp4");
+    write_clip(&base(60.0), &path).expect("synthetic clip is written");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_spinrate"))
+        .arg("estimate")
+        .arg(&path)
+        .arg("--json")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spinrate runs");
+    drop(child.stdout.take());
+    let output = child.wait_with_output().expect("spinrate finishes");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(0), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
 }

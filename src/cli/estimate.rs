@@ -86,6 +86,15 @@ pub fn measure_offline(
     engine.measure(clip, options, &control)
 }
 
+/// Writes to stdout, reporting a closed pipe as an error rather than panicking as `print!`
+/// does.
+fn write_stdout(text: &str) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut stdout = std::io::stdout().lock();
+    stdout.write_all(text.as_bytes())?;
+    stdout.flush()
+}
+
 /// The built-in engine (classical tracker).
 pub fn builtin_engine() -> Engine {
     Engine::new(Box::new(crate::engine::track::LucasKanade::default()))
@@ -119,13 +128,19 @@ pub fn run(args: EstimateArgs) -> i32 {
     };
     match measure_offline(&engine, &args.clip, &options) {
         Ok(measurement) => {
-            if args.json {
-                println!(
-                    "{}",
-                    serde_json::to_string(&measurement).expect("measurements serialise")
-                );
+            let text = if args.json {
+                let json = serde_json::to_string(&measurement).expect("measurements serialise");
+                format!("{json}\n")
             } else {
-                print!("{}", human_summary(&measurement));
+                human_summary(&measurement)
+            };
+            if let Err(error) = write_stdout(&text) {
+                // A reader that stopped early (`| head`) wanted no more: not a failure.
+                if error.kind() == std::io::ErrorKind::BrokenPipe {
+                    return 0;
+                }
+                eprintln!("error: io: cannot write the result: {error}");
+                return 2;
             }
             if let Some(dir) = &args.diagnostics
                 && !crate::render::write_for_cli(&args.clip, &options.limits, &measurement, dir)

@@ -92,15 +92,22 @@ impl Plane {
         let (fx, fy) = ((x - h - x0) as f32, (y - h - y0) as f32);
         let (x0, y0) = (x0 as usize, y0 as usize);
         let side = 2 * half + 1;
+        out.reserve(side * side);
         for row in 0..side {
+            // Whole rows as slices: the inner loop then runs without bounds checks.
             let top = (y0 + row) * self.width + x0;
-            let bottom = top + self.width;
-            for col in 0..side {
-                let (i, j) = (top + col, bottom + col);
-                let upper = self.data[i] + (self.data[i + 1] - self.data[i]) * fx;
-                let lower = self.data[j] + (self.data[j + 1] - self.data[j]) * fx;
-                out.push(upper + (lower - upper) * fy);
-            }
+            let upper_row = &self.data[top..=top + side];
+            let lower_row = &self.data[top + self.width..=top + self.width + side];
+            out.extend(
+                upper_row
+                    .windows(2)
+                    .zip(lower_row.windows(2))
+                    .map(|(u, l)| {
+                        let upper = u[0] + (u[1] - u[0]) * fx;
+                        let lower = l[0] + (l[1] - l[0]) * fx;
+                        upper + (lower - upper) * fy
+                    }),
+            );
         }
     }
 

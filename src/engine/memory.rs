@@ -53,8 +53,8 @@ pub fn measurement_memory(info: &ClipInfo) -> MemoryEstimate {
     let excerpt = info.frame_count.clamp(1, MAX_EXCERPT_FRAMES) as f64;
     let window = info.frame_count.clamp(1, MAX_WINDOW_FRAMES) as f64;
     let frames = excerpt * working * WORKING_BYTES_PER_PIXEL;
-    let analysis = window * working * TRACKING_BYTES_PER_PIXEL
-        + (excerpt + SEGMENT_SPECTRA) * SPECTRA_BYTES;
+    let analysis =
+        window * working * TRACKING_BYTES_PER_PIXEL + (excerpt + SEGMENT_SPECTRA) * SPECTRA_BYTES;
     let (decoder, frames, analysis) = (decoder as u64, frames as u64, analysis as u64);
     MemoryEstimate {
         decoder,

@@ -13,11 +13,13 @@ use crate::engine::error::EngineError;
 use crate::engine::image::Frame;
 use crate::engine::types::{MeasureOptions, Measurement, TimeWindow};
 
-/// Without a window the measurement window is the clip's first this many seconds…
-const AUTO_WINDOW_S: f64 = 2.0;
+/// Without a window the measurement window is the clip's first this many seconds (the
+/// thesis measured on about 30 frames; a hand-spun object slows down, so the whole clip's
+/// mean misses the speed it was filmed at: see the README for the DGBP figures)…
+const AUTO_WINDOW_S: f64 = 1.5;
 /// …and any window holds at most this many frames (a high frame rate fills it sooner): the
 /// tracker's and the geometry search's cost is that of this many frames at most.
-pub const MAX_WINDOW_FRAMES: usize = 96;
+pub const MAX_WINDOW_FRAMES: usize = 64;
 /// The excerpt starts this long before the window and spans at least [`EXCERPT_S`]: a slow
 /// object must sweep enough of its disc for its outline to be found (a card at 10 RPM sweeps
 /// 60° in a 1 s window, and its outline from that alone came out wrong), and a repeat of its
