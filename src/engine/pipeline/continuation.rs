@@ -1,4 +1,4 @@
-//! The angle series carried on past the measurement window, frame by frame as the decoder
+//! The angle series carried on past the excerpt (the measurement window and its context), frame by frame as the decoder
 //! delivers them, in segments: the whole clip's speed profile (a spin-down's picture) at a
 //! memory cost that does not grow with the clip.
 //!
@@ -21,7 +21,7 @@ const STEP_SHARE_OF_FOLD: f64 = 0.2;
 /// Frames used per second at least, whatever the motion.
 const MIN_RATE_HZ: f64 = 30.0;
 
-/// What the measurement window leaves for the rest of the clip.
+/// What the excerpt leaves for the rest of the clip.
 pub(super) struct FollowOn {
     pub correlator: PolarCorrelator,
     /// The answer's speed, degrees per second (signed).
@@ -30,11 +30,11 @@ pub(super) struct FollowOn {
     pub fold_deg: f64,
     /// Median time between the window's frames.
     pub frame_interval: f64,
-    /// The window's angle series, (time s, angle deg) at each frame difference.
+    /// The excerpt's angle series, (time s, angle deg) at each frame difference.
     pub points: Vec<(f64, f64)>,
 }
 
-/// Follows the speed through the frames after the window.
+/// Follows the speed through the frames after the excerpt.
 pub(super) struct Continuation {
     correlator: PolarCorrelator,
     frame_interval: f64,
@@ -49,14 +49,14 @@ pub(super) struct Continuation {
     times: Vec<f64>,
     /// Angles of the segment's first differences (the overlap), known from before.
     known: Vec<f64>,
-    /// The series past the window.
+    /// The series past the excerpt.
     points: Vec<(f64, f64)>,
     /// Where the speed could no longer be followed, if it could not to the end.
     lost_at_s: Option<f64>,
 }
 
 impl Continuation {
-    /// Starts from the window's last frames (`tail`, at least [`OVERLAP`] + 1 of them, whose
+    /// Starts from the excerpt's last frames (`tail`, at least [`OVERLAP`] + 1 of them, whose
     /// differences are the last of `follow_on.points`).
     pub fn new(follow_on: FollowOn, tail: &[Frame]) -> Option<Self> {
         let FollowOn {
@@ -129,7 +129,7 @@ impl Continuation {
         }
     }
 
-    /// Solves what is left; returns the series past the window.
+    /// Solves what is left; returns the series past the excerpt.
     pub fn finish(mut self) -> (Vec<(f64, f64)>, Option<f64>) {
         if self.differences.len() > OVERLAP + 2 {
             self.solve_segment();

@@ -1,5 +1,5 @@
 //! The measurement completed once the whole clip is read: the angle series carried past the
-//! window, the clip's facts and the decoder's notes, and the diagnostics in display pixels.
+//! excerpt, the clip's facts and the decoder's notes, and the diagnostics in display pixels.
 
 use std::time::Instant;
 
@@ -43,7 +43,7 @@ pub(super) fn finish(taken: Taken, reading: ClipReading) -> Measurement {
     measurement
 }
 
-/// The window's series carried on through the rest of the clip, and the profile and speed
+/// The excerpt's series carried on through the rest of the clip, and the profile and speed
 /// change over all of it.
 fn extend_series(measurement: &mut Measurement, continuation: Continuation) {
     let width = profile_width_s(continuation.frame_interval());

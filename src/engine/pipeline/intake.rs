@@ -28,16 +28,16 @@ const EXCERPT_BEFORE_S: f64 = 0.5;
 const EXCERPT_S: f64 = 4.0;
 /// Frames in the excerpt at most (its memory, about 0.7 MB each at the working size).
 pub const MAX_EXCERPT_FRAMES: usize = 128;
-/// Mean absolute grey difference under which a frame past the window repeats its predecessor.
+/// Mean absolute grey difference under which a frame past the excerpt repeats its predecessor.
 const REPEAT_MEAN_ABS_DIFF: f32 = 0.05;
 
 /// What the intake made of a clip's frames.
 pub(super) struct Taken {
-    /// The window's measurement.
+    /// The excerpt's measurement.
     pub measurement: Measurement,
-    /// The series past the window, still to be finished.
+    /// The series past the excerpt, still to be finished.
     pub continuation: Option<Continuation>,
-    /// Repeated frames dropped past the window.
+    /// Repeated frames dropped past the excerpt.
     pub repeated: usize,
     /// Time spent measuring rather than waiting for frames, ms.
     pub busy_ms: f64,
@@ -45,10 +45,10 @@ pub(super) struct Taken {
     pub series_ms: f64,
 }
 
-/// The window measured, and what comes after it.
+/// The excerpt being collected, then measured with what comes after it.
 enum Stage {
-    Window(Vec<Frame>),
-    /// The window is measured; later frames extend its series (when there is one to extend).
+    Excerpt(Vec<Frame>),
+    /// The excerpt is measured; later frames extend its series (when there is one to extend).
     Following(Box<Measurement>, Option<Box<Continuation>>),
 }
 
@@ -59,7 +59,7 @@ pub(super) struct Intake<'a> {
     stage: Stage,
     /// The window, and when the excerpt ends, once the first frame's time is known.
     ends_s: Option<(TimeWindow, f64)>,
-    /// Grey plane of the last frame past the window, to drop a phone's repeated frames.
+    /// Grey plane of the last frame past the excerpt, to drop a phone's repeated frames.
     last_gray: Option<Vec<f32>>,
     repeated: usize,
     busy_ms: f64,
@@ -76,7 +76,7 @@ impl<'a> Intake<'a> {
             engine,
             options,
             control,
-            stage: Stage::Window(Vec::new()),
+            stage: Stage::Excerpt(Vec::new()),
             ends_s: None,
             last_gray: None,
             repeated: 0,
@@ -105,9 +105,9 @@ impl<'a> Intake<'a> {
         (window, window.end_s.max(first_s + EXCERPT_S))
     }
 
-    /// Measures the window's frames and moves on to following the rest.
-    fn measure_window(&mut self) -> Result<(), EngineError> {
-        let Stage::Window(frames) = &mut self.stage else {
+    /// Measures the excerpt and moves on to following the rest.
+    fn measure_excerpt(&mut self) -> Result<(), EngineError> {
+        let Stage::Excerpt(frames) = &mut self.stage else {
             return Ok(());
         };
         let frames = std::mem::take(frames);
@@ -125,7 +125,7 @@ impl<'a> Intake<'a> {
         );
         let (mut measurement, continuation) =
             self.engine
-                .measure_window(frames, window, self.options, self.control)?;
+                .measure_excerpt(frames, window, self.options, self.control)?;
         let auto = TimeWindow::new(first, window.end_s.min(last).max(first + 1e-6)).ok();
         measurement.diagnostics.window = self.options.window.or(auto);
         self.stage = Stage::Following(Box::new(measurement), continuation.map(Box::new));
@@ -133,7 +133,7 @@ impl<'a> Intake<'a> {
         Ok(())
     }
 
-    /// Whether a frame past the window repeats the one before it (a phone's hiccup).
+    /// Whether a frame past the excerpt repeats the one before it (a phone's hiccup).
     fn repeats(&mut self, frame: &Frame) -> bool {
         let gray = &frame.gray.data;
         let repeated = self.last_gray.as_ref().is_some_and(|last| {
@@ -146,11 +146,11 @@ impl<'a> Intake<'a> {
         repeated
     }
 
-    /// Measures the window if the clip ended inside it.
+    /// Measures the excerpt if the clip ended inside it.
     pub fn finish(mut self) -> Result<Taken, EngineError> {
-        self.measure_window()?;
+        self.measure_excerpt()?;
         let Stage::Following(measurement, continuation) = self.stage else {
-            unreachable!("measure_window moves on")
+            unreachable!("measure_excerpt moves on")
         };
         Ok(Taken {
             measurement: *measurement,
@@ -175,11 +175,11 @@ impl FrameSink for Intake<'_> {
             Some(ends) => ends,
             None => *self.ends_s.insert(self.ends_from(t_s)),
         };
-        if let Stage::Window(frames) = &self.stage {
+        if let Stage::Excerpt(frames) = &self.stage {
             if t_s <= excerpt_end + 1e-6 && frames.len() < MAX_EXCERPT_FRAMES {
                 return Ok(Want::Take);
             }
-            self.measure_window()?;
+            self.measure_excerpt()?;
         }
         match &self.stage {
             Stage::Following(_, Some(continuation)) if continuation.wants(t_s) => Ok(Want::Take),
@@ -190,7 +190,7 @@ impl FrameSink for Intake<'_> {
 
     fn take(&mut self, frame: Frame) -> Result<(), EngineError> {
         match &mut self.stage {
-            Stage::Window(frames) => frames.push(frame),
+            Stage::Excerpt(frames) => frames.push(frame),
             Stage::Following(_, Some(_)) => {
                 if self.repeats(&frame) {
                     self.repeated += 1;
@@ -209,7 +209,7 @@ impl FrameSink for Intake<'_> {
     }
 
     fn restart(&mut self) {
-        self.stage = Stage::Window(Vec::new());
+        self.stage = Stage::Excerpt(Vec::new());
         self.ends_s = None;
         self.last_gray = None;
         self.repeated = 0;

@@ -224,7 +224,7 @@ impl Engine {
     /// Measures an excerpt's frames (the stages after `decode`); also returns what follows
     /// the chosen speed on through the rest of the clip. The measurement's clip facts and
     /// its diagnostics in display pixels are filled in once the whole clip is read.
-    fn measure_window(
+    fn measure_excerpt(
         &self,
         frames: Vec<Frame>,
         window: TimeWindow,
