@@ -318,6 +318,19 @@ paths:
         '304':
           description: Unchanged since the ETag in `If-None-Match`.
 
+  /openapi.yaml:
+    get:
+      operationId: openapi
+      summary: This description of the API
+      responses:
+        '200':
+          description: The OpenAPI document (ETag; 304 to a matching If-None-Match).
+          content:
+            application/yaml:
+              schema: {type: string}
+        '304':
+          description: Not modified.
+
   /healthz:
     get:
       operationId: healthz

@@ -541,3 +541,26 @@ async fn a_panicking_measurement_fails_only_its_own_job() {
     assert_eq!(ready.status(), 200, "the worker survived the panic");
     server.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_api_description_is_served_and_a_stray_route_points_to_it() {
+    let server = TestServer::start(|_| {}, Components::standard()).await;
+    let response = server.get("/openapi.yaml").await;
+    assert_eq!(response.status(), 200);
+    let content_type = response.headers()[reqwest::header::CONTENT_TYPE].clone();
+    assert!(
+        content_type
+            .to_str()
+            .unwrap()
+            .starts_with("application/yaml")
+    );
+    let served = response.text().await.unwrap();
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/openapi.yaml");
+    assert_eq!(served, std::fs::read_to_string(path).unwrap());
+    let stray = expect_error(server.get("/v1/nowhere").await, 404).await;
+    assert!(
+        stray["message"].as_str().unwrap().contains("/openapi.yaml"),
+        "{stray}"
+    );
+    server.shutdown().await;
+}

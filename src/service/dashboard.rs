@@ -43,13 +43,18 @@ static SCRIPT: Asset = Asset::new(
     "text/javascript; charset=utf-8",
 );
 static STYLE: Asset = Asset::new(include_str!("dashboard/app.css"), "text/css; charset=utf-8");
+/// The API's description, for clients and people (a 404 points here).
+static OPENAPI: Asset = Asset::new(
+    include_str!("../../openapi.yaml"),
+    "application/yaml; charset=utf-8",
+);
 
 /// Only this origin's script, style, pictures and API; nothing inline, no framing.
 const CONTENT_SECURITY_POLICY: &str = "default-src 'none'; script-src 'self'; style-src 'self'; \
      img-src 'self' data:; connect-src 'self'; base-uri 'none'; form-action 'self'; \
      frame-ancestors 'none'";
 
-/// The dashboard's routes, for [`super::api::endpoints`].
+/// The dashboard's routes and the API description, for [`super::api::endpoints`].
 pub fn endpoints() -> Vec<Endpoint> {
     vec![
         Endpoint {
@@ -66,6 +71,11 @@ pub fn endpoints() -> Vec<Endpoint> {
             method: Method::GET,
             path: "/dashboard/app.css",
             handler: get(|headers: HeaderMap| async move { serve(&STYLE, &headers) }),
+        },
+        Endpoint {
+            method: Method::GET,
+            path: "/openapi.yaml",
+            handler: get(|headers: HeaderMap| async move { serve(&OPENAPI, &headers) }),
         },
     ]
 }

@@ -128,7 +128,7 @@ impl ApiError {
     pub fn message(&self) -> String {
         match self {
             Self::JobNotFound => "there is no job with this id".into(),
-            Self::RouteNotFound => "no such route; see /openapi.yaml in the repository".into(),
+            Self::RouteNotFound => "no such route; GET /openapi.yaml lists them".into(),
             Self::MethodNotAllowed => "this route does not take this method".into(),
             Self::InvalidQuery { param, message } => format!("query parameter {param}: {message}"),
             Self::InvalidIdempotencyKey(why) => format!("Idempotency-Key header: {why}"),
