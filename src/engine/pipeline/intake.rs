@@ -123,11 +123,9 @@ impl<'a> Intake<'a> {
             },
             |(window, _)| window,
         );
-        let (mut measurement, continuation) =
+        let (measurement, continuation) =
             self.engine
                 .measure_excerpt(frames, window, self.options, self.control)?;
-        let auto = TimeWindow::new(first, window.end_s.min(last).max(first + 1e-6)).ok();
-        measurement.diagnostics.window = self.options.window.or(auto);
         self.stage = Stage::Following(Box::new(measurement), continuation.map(Box::new));
         self.busy_ms += ms(started);
         Ok(())

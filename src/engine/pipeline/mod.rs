@@ -443,7 +443,7 @@ impl Engine {
         let working = Diagnostics {
             tracker: self.tracker.name(),
             analysed_frames: timeline.window.len(),
-            window: options.window,
+            window: Some(timeline::measured_window(&timeline, options, &mut notes)),
             working_scale: 1.0,
             object_ellipse: object,
             rotation_centre,

@@ -7,7 +7,7 @@ use super::MIN_FRAMES;
 use crate::engine::error::EngineError;
 use crate::engine::image::Frame;
 use crate::engine::stats::median;
-use crate::engine::types::TimeWindow;
+use crate::engine::types::{MeasureOptions, TimeWindow};
 
 /// Frames with their times, the window's indices and the consecutive differences' times.
 pub(super) struct Timeline {
@@ -72,6 +72,39 @@ impl Timeline {
     pub fn window_span_s(&self) -> f64 {
         self.times[self.window.end - 1] - self.times[self.window.start]
     }
+}
+
+/// The window as measured: the one asked for, unless it held more frames than a window may
+/// (then the span of those measured, with a note), or the span the intake chose.
+pub(super) fn measured_window(
+    timeline: &Timeline,
+    options: &MeasureOptions,
+    notes: &mut Vec<String>,
+) -> TimeWindow {
+    let measured = TimeWindow {
+        start_s: timeline.times[timeline.window.start],
+        end_s: timeline.times[timeline.window.end - 1],
+    };
+    let Some(asked) = options.window else {
+        return measured;
+    };
+    let cut_short = timeline
+        .times
+        .get(timeline.window.end)
+        .is_some_and(|t| *t <= asked.end_s + 1e-6);
+    if !cut_short {
+        return asked;
+    }
+    notes.push(format!(
+        "the window {:.2}–{:.2} s holds more frames than are measured at once: the speed is \
+         measured over its first {} frames ({:.2}–{:.2} s), and the speed profile covers the rest",
+        asked.start_s,
+        asked.end_s,
+        timeline.window.len(),
+        measured.start_s,
+        measured.end_s
+    ));
+    measured
 }
 
 /// A phone sometimes repeats a frame: it shows an earlier moment under a later timestamp,
