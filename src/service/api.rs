@@ -142,6 +142,7 @@ pub fn endpoints(config: &Config) -> Vec<Endpoint> {
     ];
     list.extend(super::pictures::endpoints());
     list.extend(super::dashboard::endpoints());
+    list.push(super::dashboard::api_description());
     list
 }
 

@@ -54,7 +54,7 @@ const CONTENT_SECURITY_POLICY: &str = "default-src 'none'; script-src 'self'; st
      img-src 'self' data:; connect-src 'self'; base-uri 'none'; form-action 'self'; \
      frame-ancestors 'none'";
 
-/// The dashboard's routes and the API description, for [`super::api::endpoints`].
+/// The dashboard's routes, for [`super::api::endpoints`].
 pub fn endpoints() -> Vec<Endpoint> {
     vec![
         Endpoint {
@@ -72,12 +72,16 @@ pub fn endpoints() -> Vec<Endpoint> {
             path: "/dashboard/app.css",
             handler: get(|headers: HeaderMap| async move { serve(&STYLE, &headers) }),
         },
-        Endpoint {
-            method: Method::GET,
-            path: "/openapi.yaml",
-            handler: get(|headers: HeaderMap| async move { serve(&OPENAPI, &headers) }),
-        },
     ]
+}
+
+/// `GET /openapi.yaml`, served like the page's assets.
+pub fn api_description() -> Endpoint {
+    Endpoint {
+        method: Method::GET,
+        path: "/openapi.yaml",
+        handler: get(|headers: HeaderMap| async move { serve(&OPENAPI, &headers) }),
+    }
 }
 
 fn serve(asset: &'static Asset, request: &HeaderMap) -> Response {
