@@ -40,7 +40,7 @@ pub struct BenchArgs {
     pub clips_dir: Option<PathBuf>,
 }
 
-const STAGES: [&str; 8] = [
+const STAGES: [&str; 9] = [
     "decode",
     "locate",
     "track",
@@ -49,6 +49,7 @@ const STAGES: [&str; 8] = [
     "rectify",
     "angle",
     "estimate",
+    "series",
 ];
 
 fn collect_clips(inputs: &[PathBuf]) -> Vec<PathBuf> {

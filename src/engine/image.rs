@@ -9,7 +9,26 @@ pub struct Plane {
     pub data: Vec<f32>,
 }
 
+/// Mean absolute grey difference (0..255 scale) under which a frame repeats its predecessor
+/// (a phone showing an earlier moment again under a later timestamp).
+pub const REPEAT_MEAN_ABS_DIFF: f32 = 0.05;
+
 impl Plane {
+    /// Mean absolute difference from `other`, pixel by pixel; infinite when the sizes differ
+    /// or the plane is empty (nothing to compare).
+    pub fn mean_abs_diff(&self, other: &Plane) -> f32 {
+        if self.width != other.width || self.height != other.height || self.data.is_empty() {
+            return f32::INFINITY;
+        }
+        let sum: f64 = self
+            .data
+            .iter()
+            .zip(&other.data)
+            .map(|(x, y)| f64::from((x - y).abs()))
+            .sum();
+        (sum / self.data.len() as f64) as f32
+    }
+
     pub fn new(width: usize, height: usize) -> Self {
         Self {
             width,

@@ -59,8 +59,6 @@ pub const DECODE_THREADS: usize = 2;
 pub const DEFAULT_WORKING_SIDE: usize = 400;
 /// Smallest accepted working side: below it no tracker finds features.
 pub const MIN_WORKING_SIDE: usize = 16;
-/// Mean absolute grey difference (0..255 scale) under which a frame repeats its predecessor.
-const DUPLICATE_MEAN_ABS_DIFF: f32 = 0.05;
 /// An interval this many times the median one hides at least one dropped frame.
 const DROPPED_FRAME_INTERVAL_RATIO: f64 = 1.5;
 /// A damaged clip is still measured when at least this share of its announced frames decode.

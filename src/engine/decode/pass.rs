@@ -10,12 +10,9 @@ use super::convert::{Plan, roi_rect};
 use super::demux::{Flow, drive};
 use super::source::{Source, display_size};
 use super::timeline::{Timeline, analyse_timeline};
-use super::{
-    ClipReading, DUPLICATE_MEAN_ABS_DIFF, DecodeRequest, FrameSink, PreviewImage, Timing, Want,
-    no_frame_error,
-};
+use super::{ClipReading, DecodeRequest, FrameSink, PreviewImage, Timing, Want, no_frame_error};
 use crate::engine::error::EngineError;
-use crate::engine::image::Plane;
+use crate::engine::image::{Plane, REPEAT_MEAN_ABS_DIFF};
 use crate::engine::types::{DecodeLimits, TimeWindow};
 
 pub(super) enum Pass {
@@ -273,7 +270,7 @@ impl Converter<'_> {
             && self
                 .previous_gray
                 .as_ref()
-                .is_some_and(|prev| mean_abs_diff(prev, &frame.gray) < DUPLICATE_MEAN_ABS_DIFF)
+                .is_some_and(|prev| prev.mean_abs_diff(&frame.gray) < REPEAT_MEAN_ABS_DIFF)
         {
             self.pixel_duplicates += 1;
         }
@@ -284,17 +281,4 @@ impl Converter<'_> {
         self.sink.take(frame)?;
         Ok(Want::Take)
     }
-}
-
-fn mean_abs_diff(a: &Plane, b: &Plane) -> f32 {
-    if a.width != b.width || a.height != b.height || a.data.is_empty() {
-        return f32::INFINITY;
-    }
-    let sum: f64 = a
-        .data
-        .iter()
-        .zip(&b.data)
-        .map(|(x, y)| f64::from((x - y).abs()))
-        .sum();
-    (sum / a.data.len() as f64) as f32
 }

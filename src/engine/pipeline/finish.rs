@@ -35,11 +35,13 @@ pub(super) fn finish(taken: Taken, reading: ClipReading) -> Measurement {
     }
     measurement.flags.sort();
     measurement.flags.dedup();
-    let mut notes = reading.notes.clone();
+    measurement.diagnostics = diagnostics::in_display_pixels(&reading, measurement.diagnostics);
+    let ClipReading {
+        info, mut notes, ..
+    } = reading;
     notes.append(&mut measurement.diagnostics.notes);
     measurement.diagnostics.notes = notes;
-    measurement.diagnostics = diagnostics::in_display_pixels(&reading, measurement.diagnostics);
-    measurement.clip = reading.info;
+    measurement.clip = info;
     measurement
 }
 

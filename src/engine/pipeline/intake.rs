@@ -10,7 +10,7 @@ use super::continuation::Continuation;
 use super::{Engine, JobControl, ms};
 use crate::engine::decode::{FrameSink, Want};
 use crate::engine::error::EngineError;
-use crate::engine::image::Frame;
+use crate::engine::image::{Frame, Plane, REPEAT_MEAN_ABS_DIFF};
 use crate::engine::types::{MeasureOptions, Measurement, TimeWindow};
 
 /// Without a window the measurement window is the clip's first this many seconds (the
@@ -28,8 +28,6 @@ const EXCERPT_BEFORE_S: f64 = 0.5;
 const EXCERPT_S: f64 = 4.0;
 /// Frames in the excerpt at most (its memory, about 0.7 MB each at the working size).
 pub const MAX_EXCERPT_FRAMES: usize = 128;
-/// Mean absolute grey difference under which a frame past the excerpt repeats its predecessor.
-const REPEAT_MEAN_ABS_DIFF: f32 = 0.05;
 
 /// What the intake made of a clip's frames.
 pub(super) struct Taken {
@@ -59,8 +57,8 @@ pub(super) struct Intake<'a> {
     stage: Stage,
     /// The window, and when the excerpt ends, once the first frame's time is known.
     ends_s: Option<(TimeWindow, f64)>,
-    /// Grey plane of the last frame past the excerpt, to drop a phone's repeated frames.
-    last_gray: Option<Vec<f32>>,
+    /// Grey plane of the last frame used past the excerpt, to drop a phone's repeated frames.
+    last_gray: Option<Plane>,
     repeated: usize,
     busy_ms: f64,
     series_ms: f64,
@@ -131,17 +129,11 @@ impl<'a> Intake<'a> {
         Ok(())
     }
 
-    /// Whether a frame past the excerpt repeats the one before it (a phone's hiccup).
-    fn repeats(&mut self, frame: &Frame) -> bool {
-        let gray = &frame.gray.data;
-        let repeated = self.last_gray.as_ref().is_some_and(|last| {
-            let sum: f32 = last.iter().zip(gray).map(|(a, b)| (a - b).abs()).sum();
-            last.len() == gray.len() && sum / (gray.len().max(1) as f32) < REPEAT_MEAN_ABS_DIFF
-        });
-        if !repeated {
-            self.last_gray = Some(gray.clone());
-        }
-        repeated
+    /// Whether a frame past the excerpt repeats the one used before it (a phone's hiccup).
+    fn repeats(&self, frame: &Frame) -> bool {
+        self.last_gray
+            .as_ref()
+            .is_some_and(|last| last.mean_abs_diff(&frame.gray) < REPEAT_MEAN_ABS_DIFF)
     }
 
     /// Measures the excerpt if the clip ended inside it.
@@ -198,6 +190,8 @@ impl FrameSink for Intake<'_> {
                 if let Stage::Following(_, Some(continuation)) = &mut self.stage {
                     continuation.push(&frame);
                 }
+                // Kept by move: the frame is done with.
+                self.last_gray = Some(frame.gray);
                 self.busy_ms += ms(started);
                 self.series_ms += ms(started);
             }

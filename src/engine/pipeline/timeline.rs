@@ -5,7 +5,7 @@ use std::ops::Range;
 
 use super::MIN_FRAMES;
 use crate::engine::error::EngineError;
-use crate::engine::image::Frame;
+use crate::engine::image::{Frame, REPEAT_MEAN_ABS_DIFF};
 use crate::engine::stats::median;
 use crate::engine::types::{MeasureOptions, TimeWindow};
 
@@ -110,19 +110,10 @@ pub(super) fn measured_window(
 /// A phone sometimes repeats a frame: it shows an earlier moment under a later timestamp,
 /// which would read as a stall. Pixel-identical successors are dropped.
 fn drop_repeated_frames(frames: Vec<Frame>) -> Vec<Frame> {
-    let mean_difference = |a: &Frame, b: &Frame| {
-        a.gray
-            .data
-            .iter()
-            .zip(&b.gray.data)
-            .map(|(x, y)| (x - y).abs())
-            .sum::<f32>()
-            / a.gray.data.len().max(1) as f32
-    };
     let mut keep = vec![true; frames.len()];
     let mut last_kept = 0;
     for i in 1..frames.len() {
-        if mean_difference(&frames[last_kept], &frames[i]) < 0.05 {
+        if frames[last_kept].gray.mean_abs_diff(&frames[i].gray) < REPEAT_MEAN_ABS_DIFF {
             keep[i] = false;
         } else {
             last_kept = i;
