@@ -215,3 +215,31 @@ async fn a_job_still_running_after_the_grace_period_runs_again_on_the_next_start
         _ => panic!("unexpected attempts: {job}"),
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_second_server_on_the_same_folder_exits_at_once_and_changes_nothing() {
+    let (_root, data_dir, clip, client) = fixture();
+
+    let server = ServerProcess::spawn(&data_dir, &["--workers", "1"]);
+    let running = submit(&client, &server.base, &clip).await;
+    wait_running(&client, &server.base, &running, FINISH_LIMIT).await;
+
+    let second = Command::new(env!("CARGO_BIN_EXE_spinrate"))
+        .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
+        .arg(&data_dir)
+        .stdin(Stdio::null())
+        .output()
+        .expect("run a second spinrate serve");
+    assert!(!second.status.success(), "the second server must not start");
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert!(
+        stderr.contains("in use by another spinrate process"),
+        "stderr: {stderr}"
+    );
+    assert!(second.stdout.is_empty(), "it never listened");
+
+    // The live instance's running job was not put back in the queue: it finishes, once.
+    let job = wait_finished(&client, &server.base, &running, FINISH_LIMIT).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    assert_eq!(job["attempts"], 1, "{job}");
+}

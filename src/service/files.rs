@@ -1,6 +1,7 @@
 //! The data directory's layout and the file moves that make an upload durable.
 //!
 //! ```text
+//! DATA/spinrate.lock      held (flock) by the one process serving this folder
 //! DATA/spinrate.db        SQLite (plus -wal, -shm)
 //! DATA/tmp/               uploads being received; emptied at start-up
 //! DATA/jobs/{id}/         one directory per job: the clip, and artifacts written later
@@ -8,21 +9,42 @@
 
 use std::collections::HashSet;
 use std::fs::{self, File};
-use std::io;
+use std::io::{self, Read as _, Seek as _, Write as _};
+use std::os::fd::AsRawFd as _;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use uuid::Uuid;
 
 #[derive(Debug, Clone)]
 pub struct DataDir {
     root: PathBuf,
+    /// The open lock file: the folder stays this process's while any clone lives.
+    _lock: Arc<File>,
+}
+
+/// Why a data directory could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    #[error(
+        "it is in use by another spinrate process{}; stop that one or give another --data-dir",
+        holder.map(|pid| format!(" (pid {pid})")).unwrap_or_default()
+    )]
+    InUse { holder: Option<u32> },
+    #[error(transparent)]
+    Io(#[from] io::Error),
 }
 
 impl DataDir {
-    /// Creates the directory tree if needed.
-    pub fn open(root: &Path) -> io::Result<Self> {
+    /// Takes the folder's lock, then creates the directory tree if needed. Nothing inside is
+    /// touched before the lock is held: a second process on the same folder (even one that
+    /// would then fail to get its port) must not recover, clean up or serve another's jobs.
+    pub fn open(root: &Path) -> Result<Self, OpenError> {
+        fs::create_dir_all(root)?;
+        let lock = lock_folder(&root.join("spinrate.lock"))?;
         let dir = Self {
             root: root.to_owned(),
+            _lock: Arc::new(lock),
         };
         fs::create_dir_all(dir.tmp())?;
         fs::create_dir_all(dir.jobs())?;
@@ -95,6 +117,33 @@ impl DataDir {
             tracing::warn!(%error, dir = %dir.display(), "could not remove an unstored job's files");
         }
     }
+}
+
+/// An exclusive `flock` on `path`, which then holds this process's id (for the message a
+/// second process prints). The kernel drops the lock when the process ends, however it ends.
+fn lock_folder(path: &Path) -> Result<File, OpenError> {
+    let mut file = fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(path)?;
+    // SAFETY: flock on a descriptor this function owns; no memory is passed.
+    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        let error = io::Error::last_os_error();
+        if error.kind() != io::ErrorKind::WouldBlock {
+            return Err(error.into());
+        }
+        let mut holder = String::new();
+        let _ = file.read_to_string(&mut holder);
+        return Err(OpenError::InUse {
+            holder: holder.trim().parse().ok(),
+        });
+    }
+    file.set_len(0)?;
+    file.rewind()?;
+    writeln!(file, "{}", std::process::id())?;
+    Ok(file)
 }
 
 fn sync_dir(dir: &Path) -> io::Result<()> {
@@ -180,5 +229,25 @@ mod tests {
         assert!(data.job_dir(kept).join("clip.mp4").exists());
         assert!(!data.job_dir(orphan).exists());
         assert_eq!(fs::read_dir(data.tmp()).unwrap().count(), 0);
+    }
+
+    #[test]
+    fn a_second_opening_of_a_locked_folder_is_refused_until_the_first_is_dropped() {
+        let root = tempfile::tempdir().unwrap();
+        let first = DataDir::open(root.path()).unwrap();
+        let clone = first.clone();
+        fs::write(first.tmp().join("partial.upload"), b"x").unwrap();
+        match DataDir::open(root.path()) {
+            Err(OpenError::InUse { holder }) => assert_eq!(holder, Some(std::process::id())),
+            other => panic!("expected InUse, got {other:?}"),
+        }
+        assert!(first.tmp().join("partial.upload").exists());
+        drop(first);
+        assert!(matches!(
+            DataDir::open(root.path()),
+            Err(OpenError::InUse { .. })
+        ));
+        drop(clone);
+        DataDir::open(root.path()).expect("the lock goes with the last clone");
     }
 }

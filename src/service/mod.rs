@@ -79,7 +79,10 @@ impl Components {
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {
     #[error("data directory {dir}: {source}")]
-    DataDir { dir: String, source: std::io::Error },
+    DataDir {
+        dir: String,
+        source: files::OpenError,
+    },
     #[error(transparent)]
     Store(#[from] store::StoreError),
     #[error("cannot listen on {addr}: {source}")]
@@ -108,7 +111,7 @@ const HTTP_DRAIN: Duration = Duration::from_secs(10);
 pub async fn start(config: Config, components: Components) -> Result<RunningService, StartError> {
     let root = config.data_dir.clone();
     let startup = tokio::task::spawn_blocking(move || -> Result<_, StartError> {
-        let data_dir_error = |source| StartError::DataDir {
+        let data_dir_error = |source: files::OpenError| StartError::DataDir {
             dir: root.display().to_string(),
             source,
         };
@@ -117,7 +120,7 @@ pub async fn start(config: Config, components: Components) -> Result<RunningServ
         let recovery = store.recover(&job::timestamp_now())?;
         let removed = data
             .remove_leftovers(&store.job_ids()?)
-            .map_err(data_dir_error)?;
+            .map_err(|error| data_dir_error(error.into()))?;
         tracing::info!(
             queued = recovery.queued.len(),
             requeued_interrupted = recovery.requeued,
