@@ -18,7 +18,9 @@ use axum::{Json, Router};
 use futures_util::StreamExt;
 use serde_json::{Value, json};
 use tokio::sync::Semaphore;
+use tower_http::compression::CompressionLayer;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use tower_http::timeout::RequestBodyTimeoutLayer;
 use tower_http::trace::TraceLayer;
 use uuid::Uuid;
 
@@ -28,6 +30,7 @@ use super::files::{DataDir, clip_file_name};
 use super::job::{JobRecord, JobStatus, timestamp_now};
 use super::metrics::{Gauges, Metrics};
 use super::queue::JobQueue;
+use super::server::Connections;
 use super::store::{CancelOutcome, NewJob, Store};
 use super::upload::{self, Upload};
 use super::worker::WorkerBoard;
@@ -51,6 +54,9 @@ struct Shared {
     accepting: AtomicBool,
     /// Probing decodes the clip: at most one probe per core at a time.
     probe_permits: Semaphore,
+    /// Uploads being received; taken before the body is read.
+    upload_permits: Arc<Semaphore>,
+    connections: Arc<Connections>,
 }
 
 impl AppState {
@@ -61,8 +67,10 @@ impl AppState {
         queue: Arc<JobQueue>,
         board: Arc<WorkerBoard>,
         metrics: Arc<Metrics>,
+        connections: Arc<Connections>,
     ) -> Self {
         let cores = config::default_workers();
+        let upload_permits = Arc::new(Semaphore::new(config.http.max_concurrent_uploads));
         Self {
             inner: Arc::new(Shared {
                 config,
@@ -73,6 +81,8 @@ impl AppState {
                 metrics,
                 accepting: AtomicBool::new(true),
                 probe_permits: Semaphore::new(cores),
+                upload_permits,
+                connections,
             }),
         }
     }
@@ -163,13 +173,18 @@ pub fn app(state: AppState) -> Router {
         router = router.route(endpoint.path, endpoint.handler);
     }
     router = router.merge(crate::guidance::http::router());
+    let body_idle = state.config().http.body_idle_timeout;
     router
         .fallback(route_not_found)
         .method_not_allowed_fallback(method_not_allowed)
+        .layer(middleware::from_fn_with_state(state.clone(), limit_time))
+        .layer(RequestBodyTimeoutLayer::new(body_idle))
         .layer(middleware::from_fn_with_state(
             state.clone(),
             record_request,
         ))
+        // Images are already compressed, and the default predicate leaves them alone.
+        .layer(CompressionLayer::new())
         .layer(PropagateRequestIdLayer::x_request_id())
         .layer(TraceLayer::new_for_http())
         .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid))
@@ -210,6 +225,31 @@ async fn record_request(State(state): State<AppState>, request: Request, next: N
     response
 }
 
+/// Every request has a deadline: an upload's covers receiving, probing and storing it.
+async fn limit_time(State(state): State<AppState>, request: Request, next: Next) -> Response {
+    let limits = &state.config().http;
+    let is_upload = request.method() == Method::POST
+        && request
+            .extensions()
+            .get::<MatchedPath>()
+            .is_some_and(|path| path.as_str() == "/v1/jobs");
+    let limit = if is_upload {
+        limits.upload_timeout
+    } else {
+        limits.request_timeout
+    };
+    match tokio::time::timeout(limit, next.run(request)).await {
+        Ok(response) => response,
+        Err(_) => {
+            state
+                .inner
+                .metrics
+                .record_rejection(ApiError::RequestTimeout(limit).code());
+            ApiError::RequestTimeout(limit).into_response()
+        }
+    }
+}
+
 /// Runs blocking work (SQLite, file moves, probing) off the async runtime's threads.
 async fn blocking<R: Send + 'static>(
     work: impl FnOnce() -> R + Send + 'static,
@@ -248,11 +288,11 @@ async fn receive_job(state: &AppState, request: Request) -> Result<Response, Api
     let max_video = shared.config.max_upload_bytes;
     let (parts, body) = request.into_parts();
     if !shared.accepting.load(Ordering::SeqCst) {
-        return Err(drained(body, max_video, ApiError::ShuttingDown).await);
+        return Err(refused(&parts.headers, body, max_video, ApiError::ShuttingDown).await);
     }
     let key = match idempotency_key(&parts.headers) {
         Ok(key) => key,
-        Err(error) => return Err(drained(body, max_video, error).await),
+        Err(error) => return Err(refused(&parts.headers, body, max_video, error).await),
     };
     let declared_length = parts
         .headers
@@ -262,14 +302,23 @@ async fn receive_job(state: &AppState, request: Request) -> Result<Response, Api
     if declared_length.is_some_and(|length| length > upload::body_limit(max_video)) {
         return Err(ApiError::UploadTooLarge { limit: max_video });
     }
-    // Refuse early while full (the authoritative check is the reservation below).
-    if shared.queue.is_full() {
-        return Err(drained(body, max_video, queue_full(state)).await);
-    }
+    // Both held before the body is read, so uploads beyond them never reach the disk.
+    let Ok(_upload_slot) = Arc::clone(&shared.upload_permits).try_acquire_owned() else {
+        return Err(refused(&parts.headers, body, max_video, ApiError::TooManyUploads).await);
+    };
+    let Some(reservation) = shared.queue.try_reserve() else {
+        return Err(refused(&parts.headers, body, max_video, queue_full(state)).await);
+    };
     let multipart = Multipart::from_request(Request::from_parts(parts, body), state)
         .await
         .map_err(|rejection| ApiError::BadMultipart(rejection.body_text()))?;
-    let upload = upload::receive(multipart, &shared.data.tmp(), max_video).await?;
+    let upload = upload::receive(
+        multipart,
+        &shared.data.tmp(),
+        max_video,
+        shared.config.http.body_idle_timeout,
+    )
+    .await?;
 
     if let Some(key) = &key
         && let Some(existing) = find_by_key(state, key).await?
@@ -282,9 +331,6 @@ async fn receive_job(state: &AppState, request: Request) -> Result<Response, Api
     upload.metadata.check_against_clip(&clip_info)?;
     let warnings = assess_upload(&upload.metadata.upload_facts(&clip_info));
 
-    let Some(reservation) = shared.queue.try_reserve() else {
-        return Err(queue_full(state));
-    };
     let id = Uuid::now_v7();
     let clip_file = clip_file_name(upload.filename.as_deref());
     let new_job = NewJob {
@@ -428,6 +474,20 @@ fn queue_full(state: &AppState) -> ApiError {
         Duration::from_secs_f64(seconds.clamp(1.0, 120.0).ceil())
     };
     ApiError::QueueFull { retry_after }
+}
+
+/// A refusal before the body is read. A client that sent `Expect: 100-continue` is waiting
+/// for this answer and sends nothing more; any other is sending its body already, which is
+/// read and dropped within limits so it reads the error instead of a reset connection.
+async fn refused(headers: &HeaderMap, body: Body, max_video: u64, error: ApiError) -> ApiError {
+    let waits_for_answer = headers
+        .get(header::EXPECT)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.eq_ignore_ascii_case("100-continue"));
+    if waits_for_answer {
+        return error;
+    }
+    drained(body, max_video, error).await
 }
 
 /// Reads and drops a request body that is being refused, within limits, so the client reads
@@ -663,6 +723,10 @@ async fn metrics(State(state): State<AppState>) -> Response {
         jobs_running: shared.board.running(),
         workers_configured: shared.config.workers,
         workers_alive: shared.board.alive(),
+        connections_open: shared.connections.open(),
+        connections_limit: shared.connections.limit(),
+        uploads_receiving: shared.config.http.max_concurrent_uploads
+            - shared.upload_permits.available_permits(),
     });
     (
         [(

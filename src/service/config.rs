@@ -78,6 +78,116 @@ pub struct ServeArgs {
     /// port is bound, so a broken setup fails start-up rather than every job.
     #[command(flatten)]
     pub tracker: TrackerChoice,
+
+    #[command(flatten)]
+    pub http: HttpArgs,
+}
+
+/// How long a client may take, and how many may be served at once: a slow or stalled client
+/// is cut off, and never holds more than its share of sockets, files and queue slots.
+#[derive(Debug, Clone, clap::Args)]
+pub struct HttpArgs {
+    /// Time a connection may take to send a request's headers, counted from when it opens
+    /// or its previous response was sent, so it also closes connections idle between
+    /// requests (keep-alive), in seconds.
+    #[arg(long, env = "SPINRATE_HEADER_TIMEOUT_SECS", default_value_t = 10.0)]
+    pub header_timeout_secs: f64,
+
+    /// Longest pause while a request body is being received, in seconds; past it the upload
+    /// is dropped (its partial file deleted) with 408 `body_timeout`.
+    #[arg(long, env = "SPINRATE_BODY_IDLE_TIMEOUT_SECS", default_value_t = 20.0)]
+    pub body_idle_timeout_secs: f64,
+
+    /// Whole-request limit for an upload (receiving, probing, storing), in seconds.
+    #[arg(long, env = "SPINRATE_UPLOAD_TIMEOUT_SECS", default_value_t = 600.0)]
+    pub upload_timeout_secs: f64,
+
+    /// Whole-request limit for every other request, in seconds.
+    #[arg(long, env = "SPINRATE_REQUEST_TIMEOUT_SECS", default_value_t = 30.0)]
+    pub request_timeout_secs: f64,
+
+    /// Open connections at most; more wait in the listen backlog [default: a quarter of the
+    /// process's file-descriptor limit, at most 1024].
+    #[arg(long, env = "SPINRATE_MAX_CONNECTIONS")]
+    pub max_connections: Option<usize>,
+
+    /// Uploads being received at once; one more gets 503 `too_many_uploads` before its body
+    /// is read.
+    #[arg(long, env = "SPINRATE_MAX_CONCURRENT_UPLOADS", default_value_t = DEFAULT_CONCURRENT_UPLOADS)]
+    pub max_concurrent_uploads: usize,
+}
+
+/// The validated [`HttpArgs`].
+#[derive(Debug, Clone, Copy)]
+pub struct HttpLimits {
+    pub header_timeout: Duration,
+    pub body_idle_timeout: Duration,
+    pub upload_timeout: Duration,
+    pub request_timeout: Duration,
+    pub max_connections: usize,
+    pub max_concurrent_uploads: usize,
+}
+
+impl Default for HttpLimits {
+    fn default() -> Self {
+        Self {
+            header_timeout: Duration::from_secs(10),
+            body_idle_timeout: Duration::from_secs(20),
+            upload_timeout: Duration::from_secs(600),
+            request_timeout: Duration::from_secs(30),
+            max_connections: default_max_connections(),
+            max_concurrent_uploads: DEFAULT_CONCURRENT_UPLOADS,
+        }
+    }
+}
+
+impl HttpLimits {
+    fn parse(args: HttpArgs) -> Result<Self, String> {
+        let seconds = parse_seconds;
+        let max_connections = args.max_connections.unwrap_or_else(default_max_connections);
+        if max_connections == 0 {
+            return Err("--max-connections must be at least 1".into());
+        }
+        if args.max_concurrent_uploads == 0 {
+            return Err("--max-concurrent-uploads must be at least 1".into());
+        }
+        Ok(Self {
+            header_timeout: seconds(args.header_timeout_secs, "header-timeout-secs")?,
+            body_idle_timeout: seconds(args.body_idle_timeout_secs, "body-idle-timeout-secs")?,
+            upload_timeout: seconds(args.upload_timeout_secs, "upload-timeout-secs")?,
+            request_timeout: seconds(args.request_timeout_secs, "request-timeout-secs")?,
+            max_connections,
+            max_concurrent_uploads: args.max_concurrent_uploads,
+        })
+    }
+}
+
+const DEFAULT_CONCURRENT_UPLOADS: usize = 16;
+
+/// A flag's seconds: positive, finite and at most a week.
+fn parse_seconds(value: f64, flag: &str) -> Result<Duration, String> {
+    if value.is_finite() && value > 0.0 && value <= 7.0 * 24.0 * 3600.0 {
+        Ok(Duration::from_secs_f64(value))
+    } else {
+        Err(format!(
+            "--{flag} {value} must be a positive number of seconds (at most a week)"
+        ))
+    }
+}
+
+/// Each connection is a descriptor, and an upload one more (its file in `tmp/`); the database,
+/// clips being measured and the runtime need the rest.
+fn default_max_connections() -> usize {
+    let mut limit = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit fills the struct it is given.
+    let known = unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut limit) } == 0;
+    let descriptors = if known { limit.rlim_cur } else { 1024 };
+    usize::try_from(descriptors / 4)
+        .unwrap_or(1024)
+        .clamp(16, 1024)
 }
 
 /// The validated configuration.
@@ -94,20 +204,13 @@ pub struct Config {
     /// Bytes one measurement may use (see [`measurement_memory`]).
     pub max_job_memory: u64,
     pub log_format: LogFormat,
+    pub http: HttpLimits,
 }
 
 impl Config {
     /// Checks the flags; the message names the offending flag.
     pub fn parse(args: ServeArgs) -> Result<Self, String> {
-        let seconds = |value: f64, flag: &str| -> Result<Duration, String> {
-            if value.is_finite() && value > 0.0 && value <= 7.0 * 24.0 * 3600.0 {
-                Ok(Duration::from_secs_f64(value))
-            } else {
-                Err(format!(
-                    "--{flag} {value} must be a positive number of seconds (at most a week)"
-                ))
-            }
-        };
+        let seconds = parse_seconds;
         if args.queue_capacity == 0 {
             return Err("--queue-capacity must be at least 1".into());
         }
@@ -138,6 +241,7 @@ impl Config {
             },
             max_job_memory: args.max_job_memory,
             log_format: args.log_format,
+            http: HttpLimits::parse(args.http)?,
         })
     }
 
@@ -155,6 +259,7 @@ impl Config {
             limits: DecodeLimits::default(),
             max_job_memory: DEFAULT_MAX_JOB_MEMORY,
             log_format: LogFormat::Text,
+            http: HttpLimits::default(),
         }
     }
 }

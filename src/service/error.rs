@@ -53,6 +53,12 @@ pub enum ApiError {
         retry_after: Duration,
     },
     ShuttingDown,
+    /// Every upload slot is taken by uploads being received.
+    TooManyUploads,
+    /// The client paused sending the body for longer than allowed.
+    BodyTimeout(std::time::Duration),
+    /// The whole request took longer than allowed.
+    RequestTimeout(std::time::Duration),
     JobAlreadyFinished(JobStatus),
     JobNotFinished(JobStatus),
     NoDiagnostics(JobStatus),
@@ -90,7 +96,10 @@ impl ApiError {
                 other if other.is_bad_input() => StatusCode::UNPROCESSABLE_ENTITY,
                 _ => StatusCode::INTERNAL_SERVER_ERROR,
             },
-            Self::QueueFull { .. } | Self::ShuttingDown => StatusCode::SERVICE_UNAVAILABLE,
+            Self::QueueFull { .. } | Self::ShuttingDown | Self::TooManyUploads => {
+                StatusCode::SERVICE_UNAVAILABLE
+            }
+            Self::BodyTimeout(_) | Self::RequestTimeout(_) => StatusCode::REQUEST_TIMEOUT,
             Self::JobAlreadyFinished(_) | Self::JobNotFinished(_) => StatusCode::CONFLICT,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
@@ -118,6 +127,9 @@ impl ApiError {
             Self::ClipTooDemanding { .. } => "clip_too_demanding",
             Self::QueueFull { .. } => "queue_full",
             Self::ShuttingDown => "shutting_down",
+            Self::TooManyUploads => "too_many_uploads",
+            Self::BodyTimeout(_) => "body_timeout",
+            Self::RequestTimeout(_) => "request_timeout",
             Self::JobAlreadyFinished(_) => "job_already_finished",
             Self::JobNotFinished(_) => "job_not_finished",
             Self::NoDiagnostics(_) => "no_diagnostics",
@@ -169,6 +181,19 @@ impl ApiError {
             ),
             Self::QueueFull { .. } => "the job queue is full; retry after the given delay".into(),
             Self::ShuttingDown => "the service is shutting down; retry shortly".into(),
+            Self::TooManyUploads => {
+                "as many uploads as this service takes at once are being received; retry \
+                 shortly"
+                    .into()
+            }
+            Self::BodyTimeout(limit) => format!(
+                "the request body stalled for more than {} s; the upload was dropped",
+                limit.as_secs_f64()
+            ),
+            Self::RequestTimeout(limit) => format!(
+                "the request took longer than {} s and was abandoned",
+                limit.as_secs_f64()
+            ),
             Self::JobAlreadyFinished(status) => format!("the job has already finished ({status})"),
             Self::JobNotFinished(status) => {
                 format!("the job is {status}; diagnostics exist once it has succeeded")
@@ -234,8 +259,16 @@ impl IntoResponse for ApiError {
             Self::ShuttingDown => {
                 headers.insert(header::RETRY_AFTER, HeaderValue::from(5u64));
             }
-            // The rest of an oversized body is not read: the connection cannot be reused.
-            Self::UploadTooLarge { .. } | Self::MetadataTooLarge { .. } => {
+            // A slot frees as soon as one upload ends: uploads take seconds.
+            Self::TooManyUploads => {
+                headers.insert(header::RETRY_AFTER, HeaderValue::from(2u64));
+                headers.insert(header::CONNECTION, HeaderValue::from_static("close"));
+            }
+            // The rest of the body is not read: the connection cannot be reused.
+            Self::UploadTooLarge { .. }
+            | Self::MetadataTooLarge { .. }
+            | Self::BodyTimeout(_)
+            | Self::RequestTimeout(_) => {
                 headers.insert(header::CONNECTION, HeaderValue::from_static("close"));
             }
             _ => {}

@@ -80,6 +80,9 @@ pub struct Gauges {
     pub jobs_running: usize,
     pub workers_configured: usize,
     pub workers_alive: usize,
+    pub connections_open: usize,
+    pub connections_limit: usize,
+    pub uploads_receiving: usize,
 }
 
 pub struct Metrics {
@@ -165,7 +168,7 @@ impl Metrics {
                 &format!("route=\"{}\"", escape(route)),
             );
         }
-        let gauge_lines: [(&str, &str, usize); 5] = [
+        let gauge_lines: [(&str, &str, usize); 8] = [
             (
                 "spinrate_queue_depth",
                 "Jobs waiting for a worker.",
@@ -190,6 +193,21 @@ impl Metrics {
                 "spinrate_workers_alive",
                 "Measurement worker threads taking jobs.",
                 gauges.workers_alive,
+            ),
+            (
+                "spinrate_http_connections_open",
+                "HTTP connections open now.",
+                gauges.connections_open,
+            ),
+            (
+                "spinrate_http_connections_limit",
+                "HTTP connections served at once at most (--max-connections).",
+                gauges.connections_limit,
+            ),
+            (
+                "spinrate_uploads_receiving",
+                "Uploads whose body is being received now.",
+                gauges.uploads_receiving,
             ),
         ];
         for (name, help, value) in gauge_lines {
@@ -296,6 +314,9 @@ mod tests {
             jobs_running: 1,
             workers_configured: 2,
             workers_alive: 2,
+            connections_open: 5,
+            connections_limit: 256,
+            uploads_receiving: 1,
         });
         assert!(text.contains(
             "spinrate_http_requests_total{route=\"/v1/jobs/{id}\",method=\"GET\",status=\"200\"} 2"
@@ -307,6 +328,8 @@ mod tests {
             "spinrate_http_request_duration_seconds_bucket{route=\"/v1/jobs/{id}\",le=\"+Inf\"} 2"
         ));
         assert!(text.contains("spinrate_queue_depth 3\n"));
+        assert!(text.contains("spinrate_http_connections_open 5\n"));
+        assert!(text.contains("spinrate_uploads_receiving 1\n"));
         assert!(text.contains("spinrate_uploads_rejected_total{code=\"queue_full\"} 1"));
         assert!(text.contains("# TYPE spinrate_job_duration_seconds histogram"));
         assert_eq!(escape("a\"b\\c\nd"), "a\\\"b\\\\c\\nd");

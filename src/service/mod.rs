@@ -24,6 +24,7 @@ pub mod metadata;
 pub mod metrics;
 pub mod pictures;
 pub mod queue;
+pub mod server;
 pub mod store;
 pub mod upload;
 pub mod worker;
@@ -100,7 +101,7 @@ pub struct RunningService {
     state: AppState,
     pool: WorkerPool,
     stop_server: tokio::sync::oneshot::Sender<()>,
-    server: tokio::task::JoinHandle<std::io::Result<()>>,
+    server: tokio::task::JoinHandle<()>,
 }
 
 /// How long in-flight HTTP requests may take to finish once the service stops.
@@ -180,16 +181,26 @@ pub async fn start(config: Config, components: Components) -> Result<RunningServ
         data_dir = %config.data_dir.display(),
         "serving"
     );
-    let state = AppState::new(config, data, store, queue, board, metrics);
+    let connections = server::Connections::new(config.http.max_connections);
+    let header_timeout = config.http.header_timeout;
+    let state = AppState::new(
+        config,
+        data,
+        store,
+        queue,
+        board,
+        metrics,
+        Arc::clone(&connections),
+    );
     let router = app(state.clone());
     let (stop_server, stopped) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(async move {
-        axum::serve(listener, router)
-            .with_graceful_shutdown(async {
-                let _ = stopped.await;
-            })
-            .await
-    });
+    let server = tokio::spawn(server::serve(
+        listener,
+        router,
+        connections,
+        header_timeout,
+        stopped,
+    ));
     Ok(RunningService {
         addr,
         state,
@@ -217,8 +228,7 @@ impl RunningService {
         let grace = self.state.config().shutdown_grace;
         self.pool.shutdown(grace).await;
         match tokio::time::timeout(HTTP_DRAIN, self.server).await {
-            Ok(Ok(Ok(()))) => {}
-            Ok(Ok(Err(error))) => tracing::error!(%error, "the HTTP server failed"),
+            Ok(Ok(())) => {}
             Ok(Err(error)) => tracing::error!(%error, "the HTTP server task failed"),
             Err(_) => tracing::warn!("HTTP requests still open after the drain period; dropped"),
         }

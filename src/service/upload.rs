@@ -43,14 +43,12 @@ pub async fn receive(
     mut multipart: Multipart,
     tmp_dir: &Path,
     max_video_bytes: u64,
+    idle_limit: Duration,
 ) -> Result<Upload, ApiError> {
+    let multipart_error = |error| multipart_error(error, max_video_bytes, idle_limit);
     let mut clip: Option<(TempFile, u64, Option<String>, u64)> = None;
     let mut metadata_text: Option<Vec<u8>> = None;
-    while let Some(mut field) = multipart
-        .next_field()
-        .await
-        .map_err(multipart_error(max_video_bytes))?
-    {
+    while let Some(mut field) = multipart.next_field().await.map_err(multipart_error)? {
         let name = field.name().unwrap_or_default().to_owned();
         match name.as_str() {
             "video" => {
@@ -59,7 +57,9 @@ pub async fn receive(
                 }
                 let filename = field.file_name().map(str::to_owned);
                 let temp = TempFile::new(tmp_dir.join(format!("{}.upload", Uuid::now_v7())));
-                match stream_to_file(&mut field, temp.path(), max_video_bytes).await? {
+                match stream_to_file(&mut field, temp.path(), max_video_bytes, &multipart_error)
+                    .await?
+                {
                     Streamed::Complete { bytes, hash } => {
                         clip = Some((temp, bytes, filename, hash));
                     }
@@ -79,11 +79,7 @@ pub async fn receive(
                     return Err(ApiError::DuplicatePart(name));
                 }
                 let mut text = Vec::new();
-                while let Some(chunk) = field
-                    .chunk()
-                    .await
-                    .map_err(multipart_error(max_video_bytes))?
-                {
+                while let Some(chunk) = field.chunk().await.map_err(multipart_error)? {
                     if text.len() + chunk.len() > MAX_METADATA_BYTES {
                         drain_field(&mut field).await;
                         drop(field);
@@ -126,16 +122,13 @@ async fn stream_to_file(
     field: &mut Field<'_>,
     path: &Path,
     max_video_bytes: u64,
+    multipart_error: &impl Fn(MultipartError) -> ApiError,
 ) -> Result<Streamed, ApiError> {
     let io_error = |e: std::io::Error| ApiError::Internal(format!("writing an upload: {e}"));
     let mut file = tokio::fs::File::create(path).await.map_err(io_error)?;
     let mut bytes = 0u64;
     let mut hash = Fnv64::default();
-    while let Some(chunk) = field
-        .chunk()
-        .await
-        .map_err(multipart_error(max_video_bytes))?
-    {
+    while let Some(chunk) = field.chunk().await.map_err(multipart_error)? {
         bytes += chunk.len() as u64;
         if bytes > max_video_bytes {
             return Ok(Streamed::TooLarge);
@@ -175,17 +168,30 @@ async fn drain_rest(multipart: &mut Multipart) {
     }
 }
 
-fn multipart_error(max_video_bytes: u64) -> impl Fn(MultipartError) -> ApiError {
-    move |error| {
-        if error.status() == StatusCode::PAYLOAD_TOO_LARGE {
-            // The body limit is above the video limit, so it is the video that is too large.
-            ApiError::UploadTooLarge {
-                limit: max_video_bytes,
-            }
-        } else {
-            ApiError::BadMultipart(error.body_text())
+fn multipart_error(error: MultipartError, max_video_bytes: u64, idle_limit: Duration) -> ApiError {
+    if error.status() == StatusCode::PAYLOAD_TOO_LARGE {
+        // The body limit is above the video limit, so it is the video that is too large.
+        ApiError::UploadTooLarge {
+            limit: max_video_bytes,
         }
+    } else if is_body_timeout(&error) {
+        ApiError::BodyTimeout(idle_limit)
+    } else {
+        ApiError::BadMultipart(error.body_text())
     }
+}
+
+/// The body stalled past the idle limit (tower-http's body timeout, somewhere in the chain of
+/// causes).
+fn is_body_timeout(error: &MultipartError) -> bool {
+    let mut cause: Option<&(dyn std::error::Error + 'static)> = Some(error);
+    while let Some(current) = cause {
+        if current.is::<tower_http::timeout::TimeoutError>() {
+            return true;
+        }
+        cause = current.source();
+    }
+    false
 }
 
 /// FNV-1a, 64 bits: a fixed, dependency-free hash for telling retried uploads from different
