@@ -18,6 +18,9 @@ use serde_json::{Value, json};
 use service_support::{TestServer, clip, metrics};
 use spinrate::render::{PLOT_WIDTH, overlay_size};
 use spinrate::service::Components;
+use spinrate::service::access::{AuthMode, new_token, token_sha256};
+use spinrate::service::job::timestamp_now;
+use spinrate::service::store::{KeyLimits, NewKey, Store};
 
 const ELEMENT_KEY: &str = "element-6066-11e4-a52e-4f735466cecf";
 const JOB_LIMIT: Duration = Duration::from_secs(180);
@@ -288,6 +291,30 @@ async fn a_clip_uploaded_through_the_dashboard_is_measured_and_shown() {
     let server = TestServer::start(|c| c.workers = 1, Components::standard()).await;
     // Ingest only, so a job stays queued long enough to be canceled from the page.
     let idle = TestServer::start(|c| c.workers = 0, Components::standard()).await;
+    // Needs an API key, which the page asks for.
+    let token = new_token().unwrap();
+    let keyed = TestServer::start(
+        |c| {
+            c.auth = AuthMode::Keys;
+            c.workers = 1;
+            std::fs::create_dir_all(&c.data_dir).unwrap();
+            let store = Store::open(&c.data_dir.join("spinrate.db")).unwrap();
+            let key = NewKey {
+                name: "browser".into(),
+                token_sha256: token_sha256(&token),
+                admin: false,
+                limits: KeyLimits {
+                    uploads_per_minute: 10,
+                    max_jobs_in_flight: 2,
+                },
+                created_at: timestamp_now(),
+            };
+            store.create_key(&key).unwrap().expect("a new key");
+        },
+        Components::standard(),
+    )
+    .await;
+    let keyed_base = keyed.base.clone();
     let clips = tempfile::tempdir().unwrap();
     let clip_path = clip(clips.path(), "spin.mp4", 60.0, 60);
     let not_a_video = clips.path().join("notes.mp4");
@@ -503,10 +530,58 @@ async fn a_clip_uploaded_through_the_dashboard_is_measured_and_shown() {
                 Duration::from_secs(20),
             )
             .await;
+
+        // A server with keys: the page asks for one, then uploads, polls and shows pictures
+        // with it (sent as a header; the pictures are fetched, not linked).
+        browser.goto(&format!("{keyed_base}/")).await;
+        browser
+            .wait_for(
+                "the key prompt",
+                "!document.getElementById('key-form').hidden",
+                Duration::from_secs(20),
+            )
+            .await;
+        browser.type_into("#api-key", &token).await;
+        browser.click("#key-form button[type=submit]").await;
+        browser
+            .wait_for(
+                "the signed-in empty list",
+                "document.getElementById('key-form').hidden \
+                 && !document.getElementById('jobs-empty').hidden \
+                 && !document.getElementById('sign-out').hidden",
+                Duration::from_secs(20),
+            )
+            .await;
+        browser.script("location.hash = '#/new'; return null;").await;
+        browser
+            .type_into("#video", clip_path.to_str().unwrap())
+            .await;
+        browser.click("#upload-button").await;
+        let status = browser
+            .wait_for(
+                "the keyed job to finish",
+                "(() => { const s = document.getElementById('job-status'); \
+                 return s && ['succeeded', 'failed', 'canceled'].includes(s.textContent) \
+                 && s.textContent; })()",
+                JOB_LIMIT,
+            )
+            .await;
+        assert_eq!(status, "succeeded");
+        browser
+            .wait_for(
+                "the keyed pictures to load",
+                "(() => { const o = document.getElementById('overlay-img'), \
+                 p = document.getElementById('plot-img'); \
+                 return o && p && o.complete && p.complete && o.naturalWidth > 0 \
+                 && p.naturalWidth > 0; })()",
+                Duration::from_secs(20),
+            )
+            .await;
         browser
     })
     .await;
 
+    keyed.shutdown().await;
     idle.shutdown().await;
     server.shutdown().await;
 }

@@ -181,7 +181,7 @@ fn serve(args: &[&str], data_dir: &Path, limit: Duration) -> Output {
     let mut command = Command::new(env!("CARGO_BIN_EXE_spinrate"));
     command
         .arg("serve")
-        .args(["--listen", "127.0.0.1:0", "--data-dir"])
+        .args(["--no-auth", "--listen", "127.0.0.1:0", "--data-dir"])
         .arg(data_dir)
         .args(args)
         .stdin(Stdio::null())

@@ -29,7 +29,13 @@ impl ServerProcess {
             .open(data_dir.with_extension("log"))
             .unwrap();
         let mut child = Command::new(env!("CARGO_BIN_EXE_spinrate"))
-            .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
+            .args([
+                "serve",
+                "--no-auth",
+                "--listen",
+                "127.0.0.1:0",
+                "--data-dir",
+            ])
             .arg(data_dir)
             .args(extra)
             .stdin(Stdio::null())
@@ -225,7 +231,13 @@ async fn a_second_server_on_the_same_folder_exits_at_once_and_changes_nothing() 
     wait_running(&client, &server.base, &running, FINISH_LIMIT).await;
 
     let second = Command::new(env!("CARGO_BIN_EXE_spinrate"))
-        .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
+        .args([
+            "serve",
+            "--no-auth",
+            "--listen",
+            "127.0.0.1:0",
+            "--data-dir",
+        ])
         .arg(&data_dir)
         .stdin(Stdio::null())
         .output()

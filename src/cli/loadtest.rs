@@ -42,6 +42,9 @@ pub struct LoadtestArgs {
     /// Stop waiting for accepted jobs to finish after this many seconds.
     #[arg(long, default_value_t = 600.0)]
     pub timeout_secs: f64,
+    /// API key sent as `Authorization: Bearer` (not needed against a `--no-auth` server).
+    #[arg(long, env = "SPINRATE_API_KEY", hide_env_values = true)]
+    pub api_key: Option<String>,
 }
 
 #[derive(Default)]
@@ -121,9 +124,23 @@ fn check_args(args: &LoadtestArgs) -> Result<(), String> {
 
 async fn load(args: LoadtestArgs, clip: bytes::Bytes) -> i32 {
     let base = args.url.trim_end_matches('/').to_owned();
+    let mut headers = reqwest::header::HeaderMap::new();
+    if let Some(key) = &args.api_key {
+        match reqwest::header::HeaderValue::from_str(&format!("Bearer {key}")) {
+            Ok(mut value) => {
+                value.set_sensitive(true);
+                headers.insert(reqwest::header::AUTHORIZATION, value);
+            }
+            Err(_) => {
+                eprintln!("spinrate loadtest: --api-key is not a valid header value");
+                return 2;
+            }
+        }
+    }
     let client = match reqwest::Client::builder()
         .timeout(Duration::from_secs(120))
         .pool_max_idle_per_host(args.concurrency)
+        .default_headers(headers)
         .build()
     {
         Ok(client) => client,
@@ -413,6 +430,7 @@ mod tests {
             concurrency: 2,
             polls_per_job: 1,
             timeout_secs: 10.0,
+            api_key: None,
         }
     }
 

@@ -1,10 +1,11 @@
-//! The command line: `spinrate estimate`, `eval`, `bench`, `serve`.
+//! The command line: `spinrate estimate`, `eval`, `bench`, `serve`, `keys`, `loadtest`, `synth`.
 
 use clap::{Parser, Subcommand};
 
 pub mod bench;
 pub mod estimate;
 pub mod eval;
+pub mod keys;
 pub mod loadtest;
 pub mod scaling;
 pub mod synth;
@@ -34,6 +35,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Run the HTTP service.
     Serve(crate::service::ServeArgs),
+    /// Create, list and revoke the service's API keys.
+    Keys(keys::KeysArgs),
     /// Fire a bounded burst of uploads and polls at a running service on this machine.
     Loadtest(loadtest::LoadtestArgs),
     /// Write a synthetic clip of a spinning object and print its ground truth (JSON).
@@ -57,6 +60,7 @@ pub fn main() -> i32 {
             bench::run(args)
         }
         Command::Serve(args) => crate::service::run(args),
+        Command::Keys(args) => keys::run(args),
         Command::Loadtest(args) => loadtest::run(args),
         Command::Synth(args) => synth::run(args),
     }

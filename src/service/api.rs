@@ -24,6 +24,7 @@ use tower_http::timeout::RequestBodyTimeoutLayer;
 use tower_http::trace::TraceLayer;
 use uuid::Uuid;
 
+use super::access::{self, Caller, UploadRates};
 use super::config::{self, Config};
 use super::error::ApiError;
 use super::files::{DataDir, clip_file_name};
@@ -31,7 +32,7 @@ use super::job::{JobRecord, JobStatus, timestamp_now};
 use super::metrics::{Gauges, Metrics};
 use super::queue::JobQueue;
 use super::server::Connections;
-use super::store::{CancelOutcome, NewJob, Store};
+use super::store::{ApiKey, CancelOutcome, NewJob, Store};
 use super::upload::{self, Upload};
 use super::worker::WorkerBoard;
 use crate::engine::memory::measurement_memory;
@@ -57,6 +58,7 @@ struct Shared {
     /// Uploads being received; taken before the body is read.
     upload_permits: Arc<Semaphore>,
     connections: Arc<Connections>,
+    upload_rates: UploadRates,
 }
 
 impl AppState {
@@ -83,6 +85,7 @@ impl AppState {
                 probe_permits: Semaphore::new(cores),
                 upload_permits,
                 connections,
+                upload_rates: UploadRates::default(),
             }),
         }
     }
@@ -96,12 +99,21 @@ impl AppState {
         &self.inner.data
     }
 
-    /// Looks a job up (for routes of other areas that serve per-job artifacts).
-    pub async fn job(&self, id: Uuid) -> Result<Option<JobRecord>, ApiError> {
+    /// Looks a job up as `caller` may see it: another key's job is as absent as an unknown
+    /// one (for routes of other areas that serve per-job artifacts too).
+    pub async fn job(&self, caller: &Caller, id: Uuid) -> Result<Option<JobRecord>, ApiError> {
         let store = Arc::clone(&self.inner.store);
-        blocking(move || store.get(id))
-            .await?
-            .map_err(ApiError::from)
+        let job = blocking(move || store.get(id)).await??;
+        Ok(job.filter(|job| caller.may_see(job)))
+    }
+
+    /// The active key with this token hash.
+    pub(super) async fn active_key(
+        &self,
+        token_sha256: String,
+    ) -> Result<Option<ApiKey>, ApiError> {
+        let store = Arc::clone(&self.inner.store);
+        Ok(blocking(move || store.active_key(&token_sha256)).await??)
     }
 
     /// From now on uploads get 503 `shutting_down`.
@@ -178,6 +190,10 @@ pub fn app(state: AppState) -> Router {
         .fallback(route_not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(middleware::from_fn_with_state(state.clone(), limit_time))
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            access::authorize,
+        ))
         .layer(RequestBodyTimeoutLayer::new(body_idle))
         .layer(middleware::from_fn_with_state(
             state.clone(),
@@ -271,8 +287,8 @@ fn job_response(status: StatusCode, job: &JobRecord) -> Response {
 
 // ---------------------------------------------------------------- POST /v1/jobs
 
-async fn create_job(State(state): State<AppState>, request: Request) -> Response {
-    match receive_job(&state, request).await {
+async fn create_job(State(state): State<AppState>, caller: Caller, request: Request) -> Response {
+    match receive_job(&state, &caller, request).await {
         Ok(response) => response,
         Err(error) => {
             state.inner.metrics.record_rejection(error.code());
@@ -283,7 +299,11 @@ async fn create_job(State(state): State<AppState>, request: Request) -> Response
 
 const IDEMPOTENCY_KEY: &str = "idempotency-key";
 
-async fn receive_job(state: &AppState, request: Request) -> Result<Response, ApiError> {
+async fn receive_job(
+    state: &AppState,
+    caller: &Caller,
+    request: Request,
+) -> Result<Response, ApiError> {
     let shared = &state.inner;
     let max_video = shared.config.max_upload_bytes;
     let (parts, body) = request.into_parts();
@@ -291,9 +311,14 @@ async fn receive_job(state: &AppState, request: Request) -> Result<Response, Api
         return Err(refused(&parts.headers, body, max_video, ApiError::ShuttingDown).await);
     }
     let key = match idempotency_key(&parts.headers) {
-        Ok(key) => key,
+        Ok(key) => key.map(|key| caller.scoped_idempotency_key(&key)),
         Err(error) => return Err(refused(&parts.headers, body, max_video, error).await),
     };
+    if let Caller::Key(api_key) = caller
+        && let Err(error) = check_key_limits(state, api_key).await
+    {
+        return Err(refused(&parts.headers, body, max_video, error).await);
+    }
     let declared_length = parts
         .headers
         .get(header::CONTENT_LENGTH)
@@ -335,6 +360,7 @@ async fn receive_job(state: &AppState, request: Request) -> Result<Response, Api
     let clip_file = clip_file_name(upload.filename.as_deref());
     let new_job = NewJob {
         id,
+        owner: caller.owner(),
         created_at: timestamp_now(),
         idempotency_key: key.clone(),
         request_fingerprint: upload.fingerprint.clone(),
@@ -390,6 +416,25 @@ async fn receive_job(state: &AppState, request: Request) -> Result<Response, Api
         response.headers_mut().insert(header::LOCATION, location);
     }
     Ok(response)
+}
+
+/// A key's own limits, checked before its upload's body is read: uploads in the last minute
+/// (this one counted), and jobs still queued or running.
+async fn check_key_limits(state: &AppState, key: &ApiKey) -> Result<(), ApiError> {
+    state
+        .inner
+        .upload_rates
+        .admit(key, Instant::now())
+        .map_err(|retry_after| ApiError::UploadRateExceeded { retry_after })?;
+    let store = Arc::clone(&state.inner.store);
+    let owner = key.id;
+    let in_flight = blocking(move || store.jobs_in_flight(owner)).await??;
+    let limit = key.limits.max_jobs_in_flight;
+    if in_flight >= limit as usize {
+        let retry_after = state.inner.metrics.mean_job_duration();
+        return Err(ApiError::TooManyJobsInFlight { limit, retry_after });
+    }
+    Ok(())
 }
 
 fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, ApiError> {
@@ -510,11 +555,12 @@ async fn drained(body: Body, max_video: u64, error: ApiError) -> ApiError {
 
 async fn get_job(
     State(state): State<AppState>,
+    caller: Caller,
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
     let id = parse_job_id(&id)?;
-    let job = state.job(id).await?.ok_or(ApiError::JobNotFound)?;
+    let job = state.job(&caller, id).await?.ok_or(ApiError::JobNotFound)?;
     let etag = job.etag();
     if if_none_match(&headers, &etag) {
         return Ok(not_modified(&etag));
@@ -554,6 +600,7 @@ const MAX_PAGE: usize = 100;
 
 async fn list_jobs(
     State(state): State<AppState>,
+    caller: Caller,
     headers: HeaderMap,
     query: Result<Query<Vec<(String, String)>>, QueryRejection>,
 ) -> Result<Response, ApiError> {
@@ -602,7 +649,8 @@ async fn list_jobs(
         }
     }
     let store = Arc::clone(&state.inner.store);
-    let mut jobs = blocking(move || store.list(&statuses, cursor, limit + 1)).await??;
+    let owner = caller.list_filter();
+    let mut jobs = blocking(move || store.list(owner, &statuses, cursor, limit + 1)).await??;
     let next_cursor = if jobs.len() > limit {
         jobs.truncate(limit);
         jobs.last().map(|job| job.seq.to_string())
@@ -639,9 +687,12 @@ fn list_etag(jobs: &[JobRecord], next_cursor: Option<&str>) -> String {
 
 async fn cancel_job(
     State(state): State<AppState>,
+    caller: Caller,
     Path(id): Path<String>,
 ) -> Result<Response, ApiError> {
     let id = parse_job_id(&id)?;
+    // Whose job it is never changes, so checking first leaves no gap.
+    state.job(&caller, id).await?.ok_or(ApiError::JobNotFound)?;
     let store = Arc::clone(&state.inner.store);
     let outcome = blocking(move || store.cancel(id, &timestamp_now())).await??;
     match outcome {
@@ -664,9 +715,11 @@ async fn cancel_job(
 
 async fn job_diagnostics(
     State(state): State<AppState>,
+    caller: Caller,
     Path(id): Path<String>,
 ) -> Result<Response, ApiError> {
     let id = parse_job_id(&id)?;
+    state.job(&caller, id).await?.ok_or(ApiError::JobNotFound)?;
     let store = Arc::clone(&state.inner.store);
     let (status, diagnostics) = blocking(move || store.diagnostics(id))
         .await??

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
+use super::access::AuthMode;
 use crate::engine::memory::measurement_memory;
 use crate::engine::onnx_flow::TrackerChoice;
 use crate::engine::{ClipInfo, DecodeLimits};
@@ -78,6 +79,11 @@ pub struct ServeArgs {
     /// port is bound, so a broken setup fails start-up rather than every job.
     #[command(flatten)]
     pub tracker: TrackerChoice,
+
+    /// Serve without API keys: every caller sees and may cancel every job. Only allowed when
+    /// listening on a loopback address; otherwise create keys with `spinrate keys create`.
+    #[arg(long, env = "SPINRATE_NO_AUTH")]
+    pub no_auth: bool,
 
     #[command(flatten)]
     pub http: HttpArgs,
@@ -164,6 +170,31 @@ impl HttpLimits {
 
 const DEFAULT_CONCURRENT_UPLOADS: usize = 16;
 
+/// Keys unless `--no-auth`, which only a loopback address may have: anyone who can reach a
+/// server run open can read and cancel every job.
+fn auth_mode(no_auth: bool, listen: &str) -> Result<AuthMode, String> {
+    if !no_auth {
+        return Ok(AuthMode::Keys);
+    }
+    if is_loopback(listen) {
+        Ok(AuthMode::Open)
+    } else {
+        Err(format!(
+            "--no-auth is only allowed on a loopback address, not --listen {listen}; create an \
+             API key with `spinrate keys create --name NAME --admin --data-dir DIR` instead"
+        ))
+    }
+}
+
+fn is_loopback(listen: &str) -> bool {
+    if let Ok(addr) = listen.parse::<std::net::SocketAddr>() {
+        return addr.ip().is_loopback();
+    }
+    listen
+        .rsplit_once(':')
+        .is_some_and(|(host, _)| host.eq_ignore_ascii_case("localhost"))
+}
+
 /// A flag's seconds: positive, finite and at most a week.
 fn parse_seconds(value: f64, flag: &str) -> Result<Duration, String> {
     if value.is_finite() && value > 0.0 && value <= 7.0 * 24.0 * 3600.0 {
@@ -205,6 +236,7 @@ pub struct Config {
     pub max_job_memory: u64,
     pub log_format: LogFormat,
     pub http: HttpLimits,
+    pub auth: AuthMode,
 }
 
 impl Config {
@@ -227,7 +259,6 @@ impl Config {
         let max_clip = seconds(args.max_clip_seconds, "max-clip-seconds")?;
         let workers = args.workers.unwrap_or_else(default_workers);
         Ok(Self {
-            listen: args.listen,
             data_dir: args.data_dir,
             workers,
             queue_capacity: args.queue_capacity,
@@ -242,11 +273,14 @@ impl Config {
             max_job_memory: args.max_job_memory,
             log_format: args.log_format,
             http: HttpLimits::parse(args.http)?,
+            auth: auth_mode(args.no_auth, &args.listen)?,
+            listen: args.listen,
         })
     }
 
-    /// The defaults with another data directory and listen address (what tests start from).
-    /// Unlike the flags, it reads no environment variables.
+    /// The defaults with another data directory and listen address (what tests start from),
+    /// served open ([`AuthMode::Open`]: tests listen on loopback; `spinrate serve` needs keys
+    /// unless given `--no-auth`). Unlike the flags, it reads no environment variables.
     pub fn new(data_dir: impl Into<PathBuf>, listen: &str) -> Self {
         Self {
             listen: listen.to_owned(),
@@ -260,6 +294,7 @@ impl Config {
             max_job_memory: DEFAULT_MAX_JOB_MEMORY,
             log_format: LogFormat::Text,
             http: HttpLimits::default(),
+            auth: AuthMode::Open,
         }
     }
 }
@@ -345,6 +380,33 @@ mod tests {
         let argv = std::iter::once("serve").chain(flags.iter().copied());
         let args = Serve::try_parse_from(argv).map_err(|e| e.to_string())?.args;
         Config::parse(args)
+    }
+
+    #[test]
+    fn only_a_loopback_server_may_run_without_keys() {
+        assert_eq!(serve(&[]).unwrap().auth, AuthMode::Keys);
+        let open = serve(&["--no-auth", "--listen", "127.0.0.1:9000"]).unwrap();
+        assert_eq!(open.auth, AuthMode::Open);
+        assert_eq!(
+            serve(&["--no-auth", "--listen", "[::1]:9000"])
+                .unwrap()
+                .auth,
+            AuthMode::Open
+        );
+        assert_eq!(
+            serve(&["--no-auth", "--listen", "localhost:9000"])
+                .unwrap()
+                .auth,
+            AuthMode::Open
+        );
+        for listen in ["0.0.0.0:8080", "192.168.1.5:8080", "example.com:80"] {
+            let error = serve(&["--no-auth", "--listen", listen]).unwrap_err();
+            assert!(error.contains("spinrate keys create"), "{error}");
+        }
+        assert_eq!(
+            serve(&["--listen", "0.0.0.0:8080"]).unwrap().auth,
+            AuthMode::Keys
+        );
     }
 
     #[test]

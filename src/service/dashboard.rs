@@ -49,9 +49,10 @@ static OPENAPI: Asset = Asset::new(
     "application/yaml; charset=utf-8",
 );
 
-/// Only this origin's script, style, pictures and API; nothing inline, no framing.
+/// Only this origin's script, style, pictures (fetched with the API key and shown from `blob:`
+/// URLs) and API; nothing inline, no framing.
 const CONTENT_SECURITY_POLICY: &str = "default-src 'none'; script-src 'self'; style-src 'self'; \
-     img-src 'self' data:; connect-src 'self'; base-uri 'none'; form-action 'self'; \
+     img-src 'self' data: blob:; connect-src 'self'; base-uri 'none'; form-action 'self'; \
      frame-ancestors 'none'";
 
 /// The dashboard's routes, for [`super::api::endpoints`].

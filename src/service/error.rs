@@ -53,6 +53,20 @@ pub enum ApiError {
         retry_after: Duration,
     },
     ShuttingDown,
+    MissingApiKey,
+    InvalidApiKey,
+    AdminRequired,
+    /// A state-changing request from another site's page.
+    CrossOriginRefused,
+    /// The key made as many uploads in the last minute as it may.
+    UploadRateExceeded {
+        retry_after: Duration,
+    },
+    /// The key has as many jobs queued or running as it may.
+    TooManyJobsInFlight {
+        limit: u32,
+        retry_after: Duration,
+    },
     /// Every upload slot is taken by uploads being received.
     TooManyUploads,
     /// The client paused sending the body for longer than allowed.
@@ -76,6 +90,11 @@ impl ApiError {
             | Self::NoDiagnostics(_)
             | Self::PictureUnavailable(_) => StatusCode::NOT_FOUND,
             Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
+            Self::MissingApiKey | Self::InvalidApiKey => StatusCode::UNAUTHORIZED,
+            Self::AdminRequired | Self::CrossOriginRefused => StatusCode::FORBIDDEN,
+            Self::UploadRateExceeded { .. } | Self::TooManyJobsInFlight { .. } => {
+                StatusCode::TOO_MANY_REQUESTS
+            }
             Self::InvalidQuery { .. }
             | Self::InvalidIdempotencyKey(_)
             | Self::BadMultipart(_)
@@ -111,6 +130,12 @@ impl ApiError {
             Self::JobNotFound => "job_not_found",
             Self::RouteNotFound => "route_not_found",
             Self::MethodNotAllowed => "method_not_allowed",
+            Self::MissingApiKey => "missing_api_key",
+            Self::InvalidApiKey => "invalid_api_key",
+            Self::AdminRequired => "admin_required",
+            Self::CrossOriginRefused => "cross_origin_refused",
+            Self::UploadRateExceeded { .. } => "upload_rate_exceeded",
+            Self::TooManyJobsInFlight { .. } => "too_many_jobs_in_flight",
             Self::InvalidQuery { .. } => "invalid_query",
             Self::InvalidIdempotencyKey(_) => "invalid_idempotency_key",
             Self::IdempotencyKeyReused => "idempotency_key_reused",
@@ -142,6 +167,25 @@ impl ApiError {
             Self::JobNotFound => "there is no job with this id".into(),
             Self::RouteNotFound => "no such route; GET /openapi.yaml lists them".into(),
             Self::MethodNotAllowed => "this route does not take this method".into(),
+            Self::MissingApiKey => {
+                "this route needs an API key: send `Authorization: Bearer TOKEN` (an \
+                 administrator creates keys with `spinrate keys create`)"
+                    .into()
+            }
+            Self::InvalidApiKey => "the API key is unknown or revoked".into(),
+            Self::AdminRequired => "this route needs an admin API key".into(),
+            Self::CrossOriginRefused => {
+                "a state-changing request from another site's page is refused".into()
+            }
+            Self::UploadRateExceeded { .. } => {
+                "this API key has made as many uploads in the last minute as it may; retry \
+                 after the given delay"
+                    .into()
+            }
+            Self::TooManyJobsInFlight { limit, .. } => format!(
+                "this API key already has {limit} jobs queued or running, as many as it may; \
+                 retry when one has finished"
+            ),
             Self::InvalidQuery { param, message } => format!("query parameter {param}: {message}"),
             Self::InvalidIdempotencyKey(why) => format!("Idempotency-Key header: {why}"),
             Self::IdempotencyKeyReused => {
@@ -252,8 +296,13 @@ impl IntoResponse for ApiError {
         let mut response = (status, Json(json!({ "error": error }))).into_response();
         let headers = response.headers_mut();
         match &self {
-            Self::QueueFull { retry_after } => {
-                let seconds = retry_after.as_secs().max(1);
+            Self::MissingApiKey | Self::InvalidApiKey => {
+                headers.insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+            }
+            Self::QueueFull { retry_after }
+            | Self::UploadRateExceeded { retry_after }
+            | Self::TooManyJobsInFlight { retry_after, .. } => {
+                let seconds = (retry_after.as_secs_f64().ceil() as u64).max(1);
                 headers.insert(header::RETRY_AFTER, HeaderValue::from(seconds));
             }
             Self::ShuttingDown => {

@@ -75,6 +75,8 @@ pub struct JobRecord {
     pub finished_at: Option<String>,
     pub attempts: i64,
     pub cancel_requested: bool,
+    /// The API key that uploaded it; `None` for jobs uploaded to a server run open.
+    pub owner: Option<Uuid>,
     pub idempotency_key: Option<String>,
     pub request_fingerprint: String,
     pub upload_filename: Option<String>,

@@ -14,6 +14,7 @@
 //! is the job row committed and `202 Accepted` sent. At start-up, jobs left `running` go back
 //! to `queued`, and every queued job runs.
 
+pub mod access;
 pub mod api;
 pub mod config;
 pub mod dashboard;
@@ -91,6 +92,12 @@ pub enum StartError {
         addr: String,
         source: std::io::Error,
     },
+    #[error(
+        "no API key exists in {dir}: create one with `spinrate keys create --name NAME --admin \
+         --data-dir {dir}` (the token is printed once), or serve on a loopback address with \
+         --no-auth"
+    )]
+    NoApiKey { dir: String },
     #[error("cannot start worker threads: {0}")]
     Workers(std::io::Error),
 }
@@ -111,6 +118,7 @@ const HTTP_DRAIN: Duration = Duration::from_secs(10);
 /// starts serving. Must be called inside a Tokio runtime.
 pub async fn start(config: Config, components: Components) -> Result<RunningService, StartError> {
     let root = config.data_dir.clone();
+    let auth = config.auth;
     let startup = tokio::task::spawn_blocking(move || -> Result<_, StartError> {
         let data_dir_error = |source: files::OpenError| StartError::DataDir {
             dir: root.display().to_string(),
@@ -118,6 +126,11 @@ pub async fn start(config: Config, components: Components) -> Result<RunningServ
         };
         let data = DataDir::open(&root).map_err(data_dir_error)?;
         let store = Store::open(&data.database())?;
+        if auth == access::AuthMode::Keys && store.active_key_count()? == 0 {
+            return Err(StartError::NoApiKey {
+                dir: root.display().to_string(),
+            });
+        }
         let recovery = store.recover(&job::timestamp_now())?;
         let removed = data
             .remove_leftovers(&store.job_ids()?)

@@ -9,6 +9,7 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 
+use super::access::Caller;
 use super::api::{AppState, Endpoint, if_none_match, parse_job_id, set_etag};
 use super::error::ApiError;
 use super::job::JobStatus;
@@ -62,8 +63,8 @@ pub fn endpoints() -> Vec<Endpoint> {
             method: axum::http::Method::GET,
             path: "/v1/jobs/{id}/overlay.png",
             handler: get(
-                |state: State<AppState>, id: Path<String>, headers: HeaderMap| {
-                    picture(state, id, headers, OVERLAY_FILE)
+                |state: State<AppState>, caller: Caller, id: Path<String>, headers: HeaderMap| {
+                    picture(state, caller, id, headers, OVERLAY_FILE)
                 },
             ),
         },
@@ -71,8 +72,8 @@ pub fn endpoints() -> Vec<Endpoint> {
             method: axum::http::Method::GET,
             path: "/v1/jobs/{id}/plot.png",
             handler: get(
-                |state: State<AppState>, id: Path<String>, headers: HeaderMap| {
-                    picture(state, id, headers, PLOT_FILE)
+                |state: State<AppState>, caller: Caller, id: Path<String>, headers: HeaderMap| {
+                    picture(state, caller, id, headers, PLOT_FILE)
                 },
             ),
         },
@@ -84,12 +85,13 @@ const PICTURE_CACHE: &str = "private, max-age=31536000, immutable";
 
 async fn picture(
     State(state): State<AppState>,
+    caller: Caller,
     Path(id): Path<String>,
     headers: HeaderMap,
     file: &'static str,
 ) -> Result<Response, ApiError> {
     let id = parse_job_id(&id)?;
-    let job = state.job(id).await?.ok_or(ApiError::JobNotFound)?;
+    let job = state.job(&caller, id).await?.ok_or(ApiError::JobNotFound)?;
     match job.status {
         JobStatus::Succeeded => {}
         JobStatus::Queued | JobStatus::Running => return Err(ApiError::JobNotFinished(job.status)),

@@ -9,6 +9,9 @@ const LIST_PAGE = 20;
 const ACTIVE_POLL_MS = 1500;
 const IDLE_POLL_MS = 8000;
 const JOB_POLL_MS = 1000;
+// The API key lives in this browser's storage and travels in a header, never a cookie, so
+// another site's page cannot make this browser use it.
+const KEY_STORAGE = "spinrate.apiKey";
 
 const FLAG_TEXT = {
   too_few_reliable_points: "few reliable points",
@@ -72,6 +75,8 @@ const state = {
   jobEtag: null,
   jobTimer: null,
   uploadKey: null,
+  // Picture path → object URL of its fetched image.
+  pictures: new Map(),
 };
 
 const $ = (id) => document.getElementById(id);
@@ -149,6 +154,57 @@ function badge(status, progress) {
   return el("span", { class: `badge badge-${status}`, text: label });
 }
 
+// ------------------------------------------------------------------ API key
+
+function apiKey() {
+  try { return localStorage.getItem(KEY_STORAGE) || ""; } catch (_) { return ""; }
+}
+
+function withKey(headers = {}) {
+  const key = apiKey();
+  return key ? { ...headers, Authorization: `Bearer ${key}` } : headers;
+}
+
+/** fetch() with the API key; a 401 asks for a (new) key. */
+async function api(path, options = {}) {
+  const response = await fetch(path, { ...options, headers: withKey(options.headers) });
+  if (response.status === 401) askForKey();
+  return response;
+}
+
+function askForKey() {
+  const form = $("key-form");
+  if (!form.hidden) return;
+  form.hidden = false;
+  $("key-message").textContent = apiKey()
+    ? "This API key was refused (unknown or revoked). Enter another."
+    : "This service needs an API key. An administrator creates one with `spinrate keys create`.";
+  $("api-key").focus();
+}
+
+function signIn(event) {
+  event.preventDefault();
+  const key = $("api-key").value.trim();
+  if (!key) return;
+  try { localStorage.setItem(KEY_STORAGE, key); } catch (_) { /* private mode: this page only */ }
+  $("api-key").value = "";
+  $("key-form").hidden = true;
+  $("sign-out").hidden = false;
+  state.listEtag = null;
+  state.jobEtag = null;
+  pollList();
+  if (state.jobId) pollJob();
+}
+
+function signOut() {
+  try { localStorage.removeItem(KEY_STORAGE); } catch (_) { /* nothing stored */ }
+  $("sign-out").hidden = true;
+  state.jobs = [];
+  state.older = [];
+  renderList();
+  askForKey();
+}
+
 // ------------------------------------------------------------------ job list
 
 async function pollList() {
@@ -158,7 +214,7 @@ async function pollList() {
   state.listInFlight = true;
   try {
     const headers = state.listEtag ? { "If-None-Match": state.listEtag } : {};
-    const response = await fetch(`/v1/jobs?limit=${LIST_PAGE}`, { headers, cache: "no-store" });
+    const response = await api(`/v1/jobs?limit=${LIST_PAGE}`, { headers, cache: "no-store" });
     if (response.status === 200) {
       state.listEtag = response.headers.get("ETag");
       const body = await response.json();
@@ -238,7 +294,7 @@ async function loadOlder() {
   const button = $("older-jobs");
   button.disabled = true;
   try {
-    const response = await fetch(
+    const response = await api(
       `/v1/jobs?limit=${LIST_PAGE}&cursor=${encodeURIComponent(state.nextCursor)}`,
       { cache: "no-store" });
     if (!response.ok) throw new Error(await errorMessage(response));
@@ -263,7 +319,7 @@ async function pollJob() {
   if (!id || document.hidden) return;
   try {
     const headers = state.jobEtag ? { "If-None-Match": state.jobEtag } : {};
-    const response = await fetch(`/v1/jobs/${encodeURIComponent(id)}`, { headers, cache: "no-store" });
+    const response = await api(`/v1/jobs/${encodeURIComponent(id)}`, { headers, cache: "no-store" });
     if (id !== state.jobId) return; // the user moved on meanwhile
     if (response.status === 200) {
       state.jobEtag = response.headers.get("ETag");
@@ -391,21 +447,46 @@ function methodsTable(result) {
     el("tbody", {}, rows)));
 }
 
+/**
+ * The pictures need the API key, which an <img> cannot send: they are fetched, and shown (and
+ * linked) from object URLs, kept per job since a finished job's pictures never change.
+ */
+function showPicture(img, link, path) {
+  const known = state.pictures.get(path);
+  if (known) {
+    img.src = known;
+    link.href = known;
+    return;
+  }
+  api(path).then(async (response) => {
+    if (!response.ok) throw new Error(await errorMessage(response));
+    const url = URL.createObjectURL(await response.blob());
+    state.pictures.set(path, url);
+    img.src = url;
+    link.href = url;
+  }).catch((error) => { img.alt = `${img.alt} (not available: ${error.message})`; });
+}
+
 function figures(job) {
-  // Pictures never change once drawn, so the browser may cache them for good.
   const base = `/v1/jobs/${job.id}`;
+  const overlay = el("img", {
+        id: "overlay-img",
+        alt: "The first analysed frame with the tracked points, their fitted ellipses, the object's ellipse, its rotation centre and the polar ring drawn on it.",
+      });
+  const plot = el("img", {
+        id: "plot-img", width: 1000, height: 1000,
+        alt: "Plots of the rotation angle against time with the fitted line and its residual, and of the speed over time with its uncertainty band, the measurement window and each method's estimate.",
+      });
+  const overlayLink = el("a", {}, overlay);
+  const plotLink = el("a", {}, plot);
+  showPicture(overlay, overlayLink, `${base}/overlay.png`);
+  showPicture(plot, plotLink, `${base}/plot.png`);
   return el("div", { class: "figures" },
     el("figure", {},
-      el("a", { href: `${base}/overlay.png` }, el("img", {
-        id: "overlay-img", src: `${base}/overlay.png`,
-        alt: "The first analysed frame with the tracked points, their fitted ellipses, the object's ellipse, its rotation centre and the polar ring drawn on it.",
-      })),
+      overlayLink,
       el("figcaption", { text: "Where the service looked: green dots are points it kept, orange crosses points it rejected; blue is the object's ellipse, pink the ring compared between frames, yellow the rotation centre." })),
     el("figure", {},
-      el("a", { href: `${base}/plot.png` }, el("img", {
-        id: "plot-img", src: `${base}/plot.png`, width: 1000, height: 1000,
-        alt: "Plots of the rotation angle against time with the fitted line and its residual, and of the speed over time with its uncertainty band, the measurement window and each method's estimate.",
-      })),
+      plotLink,
       el("figcaption", { text: "Angle and speed over time. A straight angle line and a flat residual mean a steady speed measured cleanly." })));
 }
 
@@ -493,7 +574,7 @@ function renderJob(job) {
 async function cancelJob(id, button) {
   button.disabled = true;
   try {
-    const response = await fetch(`/v1/jobs/${encodeURIComponent(id)}/cancel`, { method: "POST" });
+    const response = await api(`/v1/jobs/${encodeURIComponent(id)}/cancel`, { method: "POST" });
     if (!response.ok) throw new Error(await errorMessage(response));
     announce("Cancel requested.");
   } catch (error) {
@@ -588,6 +669,7 @@ function submitUpload(event) {
   const progress = $("upload-progress");
   xhr.open("POST", "/v1/jobs");
   xhr.setRequestHeader("Idempotency-Key", state.uploadKey);
+  if (apiKey()) xhr.setRequestHeader("Authorization", `Bearer ${apiKey()}`);
   xhr.responseType = "json";
   xhr.upload.addEventListener("progress", (e) => {
     if (e.lengthComputable) progress.value = e.loaded / e.total;
@@ -606,6 +688,7 @@ function submitUpload(event) {
       return;
     }
     const error = (body && body.error) || { code: `http_${xhr.status}`, message: `the service answered ${xhr.status}` };
+    if (xhr.status === 401) askForKey();
     // A refused upload is final for this content: the next attempt is a new request.
     if (xhr.status >= 400 && xhr.status < 500) state.uploadKey = null;
     let control = null;
@@ -679,6 +762,9 @@ window.addEventListener("hashchange", route);
 document.addEventListener("DOMContentLoaded", () => {
   $("upload-form").addEventListener("submit", submitUpload);
   $("older-jobs").addEventListener("click", loadOlder);
+  $("key-form").addEventListener("submit", signIn);
+  $("sign-out").addEventListener("click", signOut);
+  $("sign-out").hidden = !apiKey();
   // A changed clip or hint is a new logical upload.
   $("upload-form").addEventListener("input", () => { state.uploadKey = null; });
   route();

@@ -16,6 +16,9 @@ use uuid::Uuid;
 
 use super::job::{JobError, JobRecord, JobStatus};
 
+mod keys;
+pub use keys::{ApiKey, KeyLimits, NewKey};
+
 /// A migration: `migrations/{name}.sql`, applied once, in version order.
 pub struct Migration {
     pub version: i64,
@@ -29,12 +32,17 @@ pub const MIGRATIONS: &[Migration] = &[
     Migration {
         version: 1,
         name: "0001_jobs",
-        sql: include_str!("../../migrations/0001_jobs.sql"),
+        sql: include_str!("../../../migrations/0001_jobs.sql"),
     },
     Migration {
         version: 2,
         name: "0002_upload_warnings",
-        sql: include_str!("../../migrations/0002_upload_warnings.sql"),
+        sql: include_str!("../../../migrations/0002_upload_warnings.sql"),
+    },
+    Migration {
+        version: 3,
+        name: "0003_api_keys",
+        sql: include_str!("../../../migrations/0003_api_keys.sql"),
     },
 ];
 
@@ -55,6 +63,8 @@ pub enum StoreError {
 #[derive(Debug, Clone)]
 pub struct NewJob {
     pub id: Uuid,
+    /// The API key that uploaded it (none on a server run open).
+    pub owner: Option<Uuid>,
     pub created_at: String,
     pub idempotency_key: Option<String>,
     pub request_fingerprint: String,
@@ -103,7 +113,7 @@ const IDLE_CONNECTIONS: usize = 8;
 const JOB_COLUMNS: &str = "seq, id, status, revision, progress, created_at, started_at, \
     finished_at, attempts, cancel_requested, idempotency_key, request_fingerprint, \
     upload_filename, upload_bytes, clip_file, clip_info_json, metadata_json, result_json, \
-    error_code, error_message, warnings_json";
+    error_code, error_message, warnings_json, owner_key_id";
 
 pub struct Store {
     path: PathBuf,
@@ -161,8 +171,8 @@ impl Store {
             let inserted = conn.execute(
                 "INSERT INTO jobs (id, status, created_at, idempotency_key, request_fingerprint, \
                  upload_filename, upload_bytes, clip_file, clip_info_json, metadata_json, \
-                 warnings_json) \
-                 VALUES (?1, 'queued', ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10) \
+                 warnings_json, owner_key_id) \
+                 VALUES (?1, 'queued', ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11) \
                  ON CONFLICT (idempotency_key) DO NOTHING",
                 params![
                     job.id.to_string(),
@@ -175,6 +185,7 @@ impl Store {
                     job.clip_info.to_string(),
                     job.metadata.to_string(),
                     job.warnings.to_string(),
+                    job.owner.map(|owner| owner.to_string()),
                 ],
             )?;
             if inserted == 0 {
@@ -199,8 +210,10 @@ impl Store {
     }
 
     /// Newest first; `before_seq` is the cursor (the `seq` of the last job of the previous page).
+    /// With an `owner`, only the jobs that key uploaded.
     pub fn list(
         &self,
+        owner: Option<Uuid>,
         statuses: &[JobStatus],
         before_seq: Option<i64>,
         limit: usize,
@@ -212,13 +225,22 @@ impl Store {
                 let names: Vec<String> = statuses.iter().map(|s| format!("'{s}'")).collect();
                 format!("AND status IN ({})", names.join(", "))
             };
+            let owner_filter = if owner.is_some() {
+                "AND owner_key_id = ?3"
+            } else {
+                "AND ?3 IS NULL"
+            };
             let sql = format!(
-                "SELECT {JOB_COLUMNS} FROM jobs WHERE seq < ?1 {status_filter} \
+                "SELECT {JOB_COLUMNS} FROM jobs WHERE seq < ?1 {status_filter} {owner_filter} \
                  ORDER BY seq DESC LIMIT ?2"
             );
             let mut statement = conn.prepare_cached(&sql)?;
             let rows = statement.query_map(
-                params![before_seq.unwrap_or(i64::MAX), limit as i64],
+                params![
+                    before_seq.unwrap_or(i64::MAX),
+                    limit as i64,
+                    owner.map(|o| o.to_string())
+                ],
                 read_job,
             )?;
             let mut jobs = Vec::new();
@@ -499,6 +521,7 @@ fn read_job(row: &Row<'_>) -> rusqlite::Result<Result<JobRecord, StoreError>> {
     let error_code: Option<String> = row.get(18)?;
     let error_message: Option<String> = row.get(19)?;
     let warnings: String = row.get(20)?;
+    let owner: Option<String> = row.get(21)?;
     let seq: i64 = row.get(0)?;
     let revision: i64 = row.get(3)?;
     let progress: f64 = row.get(4)?;
@@ -529,6 +552,7 @@ fn read_job(row: &Row<'_>) -> rusqlite::Result<Result<JobRecord, StoreError>> {
             upload_filename,
             upload_bytes,
             clip_file,
+            owner: owner.as_deref().map(parse_id).transpose()?,
             clip_info: parse_json(&clip_info)?,
             metadata: parse_json(&metadata)?,
             result: result.as_deref().map(parse_json).transpose()?,
@@ -549,6 +573,7 @@ mod tests {
     fn new_job(key: Option<&str>) -> NewJob {
         NewJob {
             id: Uuid::now_v7(),
+            owner: None,
             created_at: super::super::job::timestamp_now(),
             idempotency_key: key.map(str::to_owned),
             request_fingerprint: "f".into(),
@@ -701,18 +726,32 @@ mod tests {
             .map(|_| store.insert(&new_job(None)).unwrap().unwrap().id)
             .collect();
         store.cancel(ids[1], "t").unwrap();
-        let page = store.list(&[], None, 2).unwrap();
+        let page = store.list(None, &[], None, 2).unwrap();
         assert_eq!(
             page.iter().map(|j| j.id).collect::<Vec<_>>(),
             vec![ids[4], ids[3]]
         );
-        let next = store.list(&[], Some(page[1].seq), 10).unwrap();
+        let next = store.list(None, &[], Some(page[1].seq), 10).unwrap();
         assert_eq!(
             next.iter().map(|j| j.id).collect::<Vec<_>>(),
             vec![ids[2], ids[1], ids[0]]
         );
-        let canceled = store.list(&[JobStatus::Canceled], None, 10).unwrap();
+        let canceled = store.list(None, &[JobStatus::Canceled], None, 10).unwrap();
         assert_eq!(canceled.len(), 1);
         assert_eq!(canceled[0].id, ids[1]);
+        // A key's listing holds its own jobs only.
+        let owner = Uuid::now_v7();
+        let owned = store
+            .insert(&NewJob {
+                owner: Some(owner),
+                ..new_job(None)
+            })
+            .unwrap()
+            .unwrap();
+        assert_eq!(owned.owner, Some(owner));
+        let mine = store.list(Some(owner), &[], None, 10).unwrap();
+        assert_eq!(mine.iter().map(|j| j.id).collect::<Vec<_>>(), vec![owned.id]);
+        assert!(store.list(Some(Uuid::now_v7()), &[], None, 10).unwrap().is_empty());
+        assert_eq!(store.jobs_in_flight(owner).unwrap(), 1);
     }
 }
