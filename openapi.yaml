@@ -7,10 +7,32 @@ info:
     Upload a clip, poll the job, read the result. Every error body is
     `{"error": {"code", "message", "field"?}}` with a stable machine-readable `code`.
     Jobs are durable: a `202 Accepted` job survives restarts and runs exactly to one final state.
+
+    **Authentication.** Every `/v1` request carries an API key, `Authorization: Bearer TOKEN`
+    (an administrator creates keys with `spinrate keys create --name NAME [--admin]`; the token
+    is printed once). A key sees, lists, cancels and replays (`Idempotency-Key`) only its own
+    jobs: another key's job answers 404 like an unknown id. An admin key sees every job and
+    reaches `/metrics`. A server on a loopback address may run with `--no-auth`, where no key is
+    needed. The dashboard, `/openapi.yaml`, `/healthz` and `/readyz` are always open. A
+    state-changing request whose `Origin` is another site is refused (403
+    `cross_origin_refused`).
+
+    **Limits.** Per key: uploads per minute and jobs queued or running at once (429 +
+    Retry-After). Per server: uploads received at once (`--max-concurrent-uploads`, 503
+    `too_many_uploads`) and the queue (503 `queue_full`), both taken before the body is read
+    (a client sending `Expect: 100-continue` is answered without sending it); a header-read
+    deadline that also closes idle connections (`--header-timeout-secs`), a body idle timeout
+    (`--body-idle-timeout-secs`, 408 `body_timeout`), whole-request deadlines
+    (`--upload-timeout-secs`, `--request-timeout-secs`, 408 `request_timeout`) and a cap on
+    open connections (`--max-connections`; more wait in the listen backlog). Clip limits:
+    `--max-upload-bytes`, `--max-clip-seconds`, `--max-frames`, `--max-pixels` and the
+    per-job memory budget `--max-job-memory` (422 `clip_too_demanding`).
   license:
     name: MIT
 servers:
   - url: http://127.0.0.1:8080
+security:
+  - apiKey: []
 
 paths:
   /v1/jobs:
@@ -46,6 +68,8 @@ paths:
               metadata:
                 contentType: application/json
       responses:
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
         '202':
           description: Accepted and queued (or, with `Idempotent-Replayed`, accepted earlier).
           headers:
@@ -81,8 +105,24 @@ paths:
             (`metadata_not_json`) or a field is out of range (`invalid_metadata`, with `field`),
             or the `Idempotency-Key` was used for a different upload (`idempotency_key_reused`).
           content: {application/json: {schema: {$ref: '#/components/schemas/ErrorBody'}}}
+        '408':
+          description: |
+            The body stalled for longer than `--body-idle-timeout-secs` (`body_timeout`) or the
+            upload took longer than `--upload-timeout-secs` (`request_timeout`); nothing is kept.
+          content: {application/json: {schema: {$ref: '#/components/schemas/ErrorBody'}}}
+        '429':
+          description: |
+            This key's uploads in the last minute (`upload_rate_exceeded`) or its jobs queued or
+            running (`too_many_jobs_in_flight`) are at its limit.
+          headers:
+            Retry-After:
+              description: Seconds after which a retry is likely to be accepted.
+              schema: {type: integer, minimum: 1}
+          content: {application/json: {schema: {$ref: '#/components/schemas/ErrorBody'}}}
         '503':
-          description: The queue is full (`queue_full`) or the service is stopping (`shutting_down`).
+          description: |
+            The queue is full (`queue_full`), every upload slot is taken (`too_many_uploads`) or
+            the service is stopping (`shutting_down`). Refused before the body is read.
           headers:
             Retry-After:
               description: Seconds after which a retry is likely to be accepted.
@@ -110,6 +150,8 @@ paths:
             (and none was added before it), the answer is an empty 304, so polling costs little.
           schema: {type: string}
       responses:
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
         '200':
           description: One page of jobs.
           headers:
@@ -136,6 +178,8 @@ paths:
           description: An ETag from an earlier answer; unchanged jobs answer 304.
           schema: {type: string}
       responses:
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
         '200':
           description: The job.
           headers:
@@ -157,6 +201,8 @@ paths:
       parameters:
         - $ref: '#/components/parameters/JobId'
       responses:
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
         '200':
           description: The job was queued and is now canceled.
           content:
@@ -181,6 +227,8 @@ paths:
       parameters:
         - $ref: '#/components/parameters/JobId'
       responses:
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
         '200':
           description: Stage figures, ellipse and centre, per-method estimates and timings.
           content:
@@ -213,6 +261,8 @@ paths:
           description: The picture's ETag from an earlier answer; answers 304.
           schema: {type: string}
       responses:
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
         '200':
           description: The PNG.
           headers:
@@ -253,6 +303,8 @@ paths:
           description: The picture's ETag from an earlier answer; answers 304.
           schema: {type: string}
       responses:
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
         '200':
           description: The PNG.
           headers:
@@ -277,6 +329,7 @@ paths:
 
   /:
     get:
+      security: []
       operationId: dashboard
       summary: The dashboard (one HTML page)
       description: |
@@ -294,6 +347,7 @@ paths:
 
   /dashboard/app.js:
     get:
+      security: []
       operationId: dashboardScript
       summary: The dashboard's script
       responses:
@@ -307,6 +361,7 @@ paths:
 
   /dashboard/app.css:
     get:
+      security: []
       operationId: dashboardStyle
       summary: The dashboard's style sheet
       responses:
@@ -320,6 +375,7 @@ paths:
 
   /openapi.yaml:
     get:
+      security: []
       operationId: openapi
       summary: This description of the API
       responses:
@@ -333,6 +389,7 @@ paths:
 
   /healthz:
     get:
+      security: []
       operationId: healthz
       summary: The process is alive
       responses:
@@ -348,6 +405,7 @@ paths:
 
   /readyz:
     get:
+      security: []
       operationId: readyz
       summary: The database takes writes, every worker is up and uploads are accepted
       responses:
@@ -368,8 +426,11 @@ paths:
         `spinrate_queue_capacity`, `spinrate_jobs_running`, `spinrate_workers_configured`,
         `spinrate_workers_alive`, `spinrate_job_duration_seconds`,
         `spinrate_jobs_finished_total{status}`, `spinrate_job_failures_total{code}`,
-        `spinrate_uploads_rejected_total{code}`.
+        `spinrate_uploads_rejected_total{code}`, `spinrate_http_connections_open`,
+        `spinrate_http_connections_limit`, `spinrate_uploads_receiving`. Needs an admin key.
       responses:
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
         '200':
           description: The metrics.
           content:
@@ -489,6 +550,8 @@ paths:
                     request_available_capabilities: [0, 1, 9]
                     lens_info_available_apertures: [1.8]
       responses:
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
         '200':
           description: The recommended profile.
           content:
@@ -692,6 +755,25 @@ paths:
                     error: {code: invalid_field, message: must list at least one range, field: camera.control_ae_available_target_fps_ranges}
 
 components:
+  securitySchemes:
+    apiKey:
+      type: http
+      scheme: bearer
+      description: A token from `spinrate keys create` (shown once; only its SHA-256 is stored).
+
+  responses:
+    Unauthorized:
+      description: No API key (`missing_api_key`) or an unknown or revoked one (`invalid_api_key`).
+      headers:
+        WWW-Authenticate:
+          schema: {type: string, const: Bearer}
+      content: {application/json: {schema: {$ref: '#/components/schemas/ErrorBody'}}}
+    Forbidden:
+      description: |
+        The route needs an admin key (`admin_required`), or the request changes state and its
+        `Origin` is another site (`cross_origin_refused`).
+      content: {application/json: {schema: {$ref: '#/components/schemas/ErrorBody'}}}
+
   parameters:
     JobId:
       name: id

@@ -1,5 +1,9 @@
 # Runs the spinrate service with a named volume for its data directory.
-# From the repository root:  docker compose -f docker/compose.yaml up --build
+# From the repository root, create the first API key (the token is printed once), then start:
+#   docker compose -f docker/compose.yaml run --rm --entrypoint spinrate spinrate \
+#       keys create --name ops --admin
+#   docker compose -f docker/compose.yaml up --build
+# (The container listens on 0.0.0.0, so it needs keys; it refuses to start without one.)
 services:
   spinrate:
     build:

@@ -53,8 +53,6 @@ fn openapi_lists_exactly_the_routes_the_router_serves() {
 fn every_schema_reference_in_openapi_resolves() {
     let (_, doc) = openapi_routes();
     let text = serde_norway::to_string(&doc).unwrap();
-    let schemas = doc["components"]["schemas"].as_mapping().unwrap();
-    let parameters = doc["components"]["parameters"].as_mapping().unwrap();
     for reference in text.split("$ref: ").skip(1) {
         let target = reference
             .split_whitespace()
@@ -65,12 +63,36 @@ fn every_schema_reference_in_openapi_resolves() {
             .strip_prefix("#/components/")
             .and_then(|rest| rest.split_once('/'))
             .unwrap_or_else(|| panic!("unexpected reference {target}"));
-        let table = match kind {
-            "schemas" => schemas,
-            "parameters" => parameters,
-            other => panic!("unexpected component kind {other}"),
-        };
+        let table = doc["components"][kind]
+            .as_mapping()
+            .unwrap_or_else(|| panic!("no components.{kind} for {target}"));
         assert!(table.contains_key(name), "dangling reference {target}");
+    }
+}
+
+#[test]
+fn every_keyed_operation_documents_the_refusals_of_the_access_layer() {
+    let (_, doc) = openapi_routes();
+    assert_eq!(doc["security"][0]["apiKey"], serde_norway::Value::Sequence(vec![]));
+    for (path, item) in doc["paths"].as_mapping().unwrap() {
+        let path = path.as_str().unwrap();
+        for (method, operation) in item.as_mapping().unwrap() {
+            let open = operation
+                .get("security")
+                .and_then(|s| s.as_sequence())
+                .is_some_and(|s| s.is_empty());
+            let keyed = path.starts_with("/v1") || path == "/metrics";
+            assert_eq!(open, !keyed, "{method:?} {path}: open only outside /v1 and /metrics");
+            if keyed {
+                let responses = &operation["responses"];
+                for status in ["401", "403"] {
+                    assert!(
+                        responses.get(status).is_some(),
+                        "{method:?} {path} does not document {status}"
+                    );
+                }
+            }
+        }
     }
 }
 
