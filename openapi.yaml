@@ -1112,7 +1112,13 @@ components:
         checks:
           type: object
           properties:
-            database: {type: string, description: '`ok` or the error.'}
+            database:
+              type: string
+              description: '`ok`, or why it cannot take writes now (`database_busy`, `storage_full`, `internal_error`).'
+            storage:
+              type: string
+              enum: [ok, storage_full]
+              description: '`storage_full` while less than 64 MiB is free in the data directory.'
             workers:
               type: object
               properties:

@@ -255,3 +255,54 @@ async fn a_second_server_on_the_same_folder_exits_at_once_and_changes_nothing() 
     assert_eq!(job["status"], "succeeded", "{job}");
     assert_eq!(job["attempts"], 1, "{job}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_log_destination_drops_lines_and_the_service_keeps_working() {
+    let (_root, data_dir, clip, client) = fixture();
+    let dev_full = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/full")
+        .expect("/dev/full");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_spinrate"))
+        .args([
+            "serve",
+            "--no-auth",
+            "--listen",
+            "127.0.0.1:0",
+            "--workers",
+            "1",
+        ])
+        .arg("--data-dir")
+        .arg(&data_dir)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(dev_full)
+        .spawn()
+        .expect("spawn spinrate serve");
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let base = format!(
+        "http://{}",
+        line.trim()
+            .strip_prefix("listening on ")
+            .unwrap_or_else(|| panic!("it did not start: {line:?}"))
+    );
+    let id = submit(&client, &base, &clip).await;
+    let job = wait_finished(&client, &base, &id, FINISH_LIMIT).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    let ready = client.get(format!("{base}/readyz")).send().await.unwrap();
+    assert_eq!(ready.status(), 200);
+    let metrics = metrics(&client, &base).await;
+    let dropped: u64 = metrics
+        .lines()
+        .find_map(|l| l.strip_prefix("spinrate_log_lines_dropped_total "))
+        .expect("the dropped-lines counter")
+        .parse()
+        .unwrap();
+    assert!(dropped > 0, "every log line so far was dropped: {metrics}");
+    assert!(metrics.contains("spinrate_workers_alive 1\n"), "{metrics}");
+    let _ = child.kill();
+    let _ = child.wait();
+}

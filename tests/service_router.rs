@@ -73,7 +73,10 @@ fn every_schema_reference_in_openapi_resolves() {
 #[test]
 fn every_keyed_operation_documents_the_refusals_of_the_access_layer() {
     let (_, doc) = openapi_routes();
-    assert_eq!(doc["security"][0]["apiKey"], serde_norway::Value::Sequence(vec![]));
+    assert_eq!(
+        doc["security"][0]["apiKey"],
+        serde_norway::Value::Sequence(vec![])
+    );
     for (path, item) in doc["paths"].as_mapping().unwrap() {
         let path = path.as_str().unwrap();
         for (method, operation) in item.as_mapping().unwrap() {
@@ -82,7 +85,10 @@ fn every_keyed_operation_documents_the_refusals_of_the_access_layer() {
                 .and_then(|s| s.as_sequence())
                 .is_some_and(|s| s.is_empty());
             let keyed = path.starts_with("/v1") || path == "/metrics";
-            assert_eq!(open, !keyed, "{method:?} {path}: open only outside /v1 and /metrics");
+            assert_eq!(
+                open, !keyed,
+                "{method:?} {path}: open only outside /v1 and /metrics"
+            );
             if keyed {
                 let responses = &operation["responses"];
                 for status in ["401", "403"] {

@@ -327,6 +327,9 @@ async fn receive_job(
     if declared_length.is_some_and(|length| length > upload::body_limit(max_video)) {
         return Err(ApiError::UploadTooLarge { limit: max_video });
     }
+    if storage_short(&shared.data, declared_length.unwrap_or(0)) {
+        return Err(refused(&parts.headers, body, max_video, ApiError::StorageFull).await);
+    }
     // Both held before the body is read, so uploads beyond them never reach the disk.
     let Ok(_upload_slot) = Arc::clone(&shared.upload_permits).try_acquire_owned() else {
         return Err(refused(&parts.headers, body, max_video, ApiError::TooManyUploads).await);
@@ -379,7 +382,7 @@ async fn receive_job(
     let stored = blocking(move || {
         if let Err(error) = data.persist_clip(temp.path(), id, &clip_file) {
             data.discard_job(id);
-            return Err(ApiError::Internal(format!("storing the clip: {error}")));
+            return Err(ApiError::from_io("storing the clip", &error));
         }
         temp.release();
         match store.insert(&new_job) {
@@ -509,16 +512,21 @@ fn check_memory(clip: &ClipInfo, budget: u64) -> Result<(), ApiError> {
 
 fn queue_full(state: &AppState) -> ApiError {
     let shared = &state.inner;
-    // Roughly when a slot frees up: the queue ahead shared among the workers.
     let workers = shared.config.workers;
     let retry_after = if workers == 0 {
+        // Ingest-only: nothing drains the queue until workers are started.
         Duration::from_secs(60)
     } else {
-        let waiting = shared.queue.depth() as f64 + 1.0;
-        let seconds = waiting * shared.metrics.mean_job_duration().as_secs_f64() / workers as f64;
+        let seconds = shared.metrics.time_to_free_slot(workers).as_secs_f64();
         Duration::from_secs_f64(seconds.clamp(1.0, 120.0).ceil())
     };
     ApiError::QueueFull { retry_after }
+}
+
+/// Too little disk for this upload while keeping the reserve accepted jobs need.
+fn storage_short(data: &DataDir, upload_bytes: u64) -> bool {
+    data.free_bytes()
+        .is_ok_and(|free| free < upload_bytes.saturating_add(super::files::STORAGE_RESERVE))
 }
 
 /// A refusal before the body is read. A client that sent `Expect: 100-continue` is waiting
@@ -743,19 +751,24 @@ async fn healthz() -> Json<Value> {
 async fn readyz(State(state): State<AppState>) -> Response {
     let shared = &state.inner;
     let store = Arc::clone(&shared.store);
-    let database = match blocking(move || store.check_writable(&timestamp_now())).await {
-        Ok(Ok(())) => Ok(()),
-        Ok(Err(error)) => Err(error.to_string()),
-        Err(error) => Err(error.message()),
+    let write = blocking(move || store.check_writable(&timestamp_now()));
+    // Within a second whatever the database is doing: a locked one is reported, not waited on.
+    let database = match tokio::time::timeout(READINESS_LIMIT, write).await {
+        Ok(Ok(Ok(()))) => Ok(()),
+        Ok(Ok(Err(error))) => Err(ApiError::from(error).code().to_owned()),
+        Ok(Err(error)) => Err(error.code().to_owned()),
+        Err(_) => Err("database_busy".to_owned()),
     };
+    let storage_full = shared.data.storage_low();
     let configured = shared.config.workers;
     let alive = shared.board.alive();
     let accepting = shared.accepting.load(Ordering::SeqCst);
-    let ready = database.is_ok() && alive == configured && accepting;
+    let ready = database.is_ok() && !storage_full && alive == configured && accepting;
     let body = json!({
         "status": if ready { "ready" } else { "not_ready" },
         "checks": {
             "database": match &database { Ok(()) => "ok".to_owned(), Err(e) => e.clone() },
+            "storage": if storage_full { "storage_full" } else { "ok" },
             "workers": {"configured": configured, "alive": alive},
             "accepting_jobs": accepting,
         },
@@ -767,6 +780,9 @@ async fn readyz(State(state): State<AppState>) -> Response {
     };
     (status, Json(body)).into_response()
 }
+
+/// `/readyz` answers within this, whatever state the database is in.
+const READINESS_LIMIT: Duration = Duration::from_millis(800);
 
 async fn metrics(State(state): State<AppState>) -> Response {
     let shared = &state.inner;
@@ -780,6 +796,7 @@ async fn metrics(State(state): State<AppState>) -> Response {
         connections_limit: shared.connections.limit(),
         uploads_receiving: shared.config.http.max_concurrent_uploads
             - shared.upload_permits.available_permits(),
+        log_lines_dropped: super::logging::dropped_lines(),
     });
     (
         [(

@@ -52,6 +52,11 @@ pub struct ServeArgs {
     #[arg(long, env = "SPINRATE_SHUTDOWN_GRACE_SECS", default_value_t = DEFAULT_SHUTDOWN_GRACE_SECS)]
     pub shutdown_grace_secs: f64,
 
+    /// Starts a job may have: one found still running at start-up after this many (the service
+    /// stopped or crashed during each) fails with `retries_exhausted` instead of running again.
+    #[arg(long, env = "SPINRATE_MAX_ATTEMPTS", default_value_t = 3)]
+    pub max_attempts: u32,
+
     /// Longest accepted clip, in seconds.
     #[arg(long, env = "SPINRATE_MAX_CLIP_SECONDS", default_value_t = DecodeLimits::default().max_duration_s)]
     pub max_clip_seconds: f64,
@@ -231,6 +236,7 @@ pub struct Config {
     pub max_upload_bytes: u64,
     pub job_timeout: Duration,
     pub shutdown_grace: Duration,
+    pub max_attempts: u32,
     pub limits: DecodeLimits,
     /// Bytes one measurement may use (see [`measurement_memory`]).
     pub max_job_memory: u64,
@@ -249,6 +255,9 @@ impl Config {
         if args.max_upload_bytes == 0 {
             return Err("--max-upload-bytes must be at least 1".into());
         }
+        if args.max_attempts == 0 {
+            return Err("--max-attempts must be at least 1".into());
+        }
         if args.max_frames == 0 {
             return Err("--max-frames must be at least 1".into());
         }
@@ -265,6 +274,7 @@ impl Config {
             max_upload_bytes: args.max_upload_bytes,
             job_timeout: seconds(args.job_timeout_secs, "job-timeout-secs")?,
             shutdown_grace: seconds(args.shutdown_grace_secs, "shutdown-grace-secs")?,
+            max_attempts: args.max_attempts,
             limits: DecodeLimits {
                 max_duration_s: max_clip.as_secs_f64(),
                 max_frames: args.max_frames,
@@ -290,6 +300,7 @@ impl Config {
             max_upload_bytes: DEFAULT_MAX_UPLOAD_BYTES,
             job_timeout: Duration::from_secs_f64(DEFAULT_JOB_TIMEOUT_SECS),
             shutdown_grace: Duration::from_secs_f64(DEFAULT_SHUTDOWN_GRACE_SECS),
+            max_attempts: 3,
             limits: DecodeLimits::default(),
             max_job_memory: DEFAULT_MAX_JOB_MEMORY,
             log_format: LogFormat::Text,

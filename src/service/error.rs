@@ -10,7 +10,7 @@ use serde_json::json;
 
 use super::job::JobStatus;
 use super::metadata::MetadataError;
-use super::store::StoreError;
+use super::store::{StoreError, StoreFault};
 use crate::engine::EngineError;
 
 #[derive(Debug)]
@@ -67,6 +67,10 @@ pub enum ApiError {
         limit: u32,
         retry_after: Duration,
     },
+    /// The database is locked by another writer for longer than a request waits.
+    DatabaseBusy,
+    /// The data directory's disk is full.
+    StorageFull,
     /// Every upload slot is taken by uploads being received.
     TooManyUploads,
     /// The client paused sending the body for longer than allowed.
@@ -115,9 +119,11 @@ impl ApiError {
                 other if other.is_bad_input() => StatusCode::UNPROCESSABLE_ENTITY,
                 _ => StatusCode::INTERNAL_SERVER_ERROR,
             },
-            Self::QueueFull { .. } | Self::ShuttingDown | Self::TooManyUploads => {
-                StatusCode::SERVICE_UNAVAILABLE
-            }
+            Self::QueueFull { .. }
+            | Self::ShuttingDown
+            | Self::TooManyUploads
+            | Self::DatabaseBusy
+            | Self::StorageFull => StatusCode::SERVICE_UNAVAILABLE,
             Self::BodyTimeout(_) | Self::RequestTimeout(_) => StatusCode::REQUEST_TIMEOUT,
             Self::JobAlreadyFinished(_) | Self::JobNotFinished(_) => StatusCode::CONFLICT,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
@@ -153,6 +159,8 @@ impl ApiError {
             Self::QueueFull { .. } => "queue_full",
             Self::ShuttingDown => "shutting_down",
             Self::TooManyUploads => "too_many_uploads",
+            Self::DatabaseBusy => "database_busy",
+            Self::StorageFull => "storage_full",
             Self::BodyTimeout(_) => "body_timeout",
             Self::RequestTimeout(_) => "request_timeout",
             Self::JobAlreadyFinished(_) => "job_already_finished",
@@ -230,6 +238,10 @@ impl ApiError {
                  shortly"
                     .into()
             }
+            Self::DatabaseBusy => "the database is busy; retry shortly".into(),
+            Self::StorageFull => {
+                "the service's storage is full; nothing was kept, retry later".into()
+            }
             Self::BodyTimeout(limit) => format!(
                 "the request body stalled for more than {} s; the upload was dropped",
                 limit.as_secs_f64()
@@ -266,7 +278,22 @@ fn mib(bytes: u64) -> f64 {
 
 impl From<StoreError> for ApiError {
     fn from(error: StoreError) -> Self {
-        Self::Internal(error.to_string())
+        match error.fault() {
+            StoreFault::Busy => Self::DatabaseBusy,
+            StoreFault::Full => Self::StorageFull,
+            StoreFault::Other => Self::Internal(error.to_string()),
+        }
+    }
+}
+
+impl ApiError {
+    /// A failed file write: `storage_full` when the disk is, else internal (`what` for the log).
+    pub fn from_io(what: &str, error: &std::io::Error) -> Self {
+        if error.kind() == std::io::ErrorKind::StorageFull {
+            Self::StorageFull
+        } else {
+            Self::Internal(format!("{what}: {error}"))
+        }
     }
 }
 
@@ -307,6 +334,12 @@ impl IntoResponse for ApiError {
             }
             Self::ShuttingDown => {
                 headers.insert(header::RETRY_AFTER, HeaderValue::from(5u64));
+            }
+            Self::DatabaseBusy => {
+                headers.insert(header::RETRY_AFTER, HeaderValue::from(2u64));
+            }
+            Self::StorageFull => {
+                headers.insert(header::RETRY_AFTER, HeaderValue::from(60u64));
             }
             // A slot frees as soon as one upload ends: uploads take seconds.
             Self::TooManyUploads => {

@@ -23,6 +23,9 @@ pub struct DataDir {
     _lock: Arc<File>,
 }
 
+/// Free space kept for the database, results and pictures of jobs already accepted.
+pub const STORAGE_RESERVE: u64 = 64 << 20;
+
 /// Why a data directory could not be opened.
 #[derive(Debug, thiserror::Error)]
 pub enum OpenError {
@@ -49,6 +52,24 @@ impl DataDir {
         fs::create_dir_all(dir.tmp())?;
         fs::create_dir_all(dir.jobs())?;
         Ok(dir)
+    }
+
+    /// Bytes free for this process on the folder's file system.
+    pub fn free_bytes(&self) -> io::Result<u64> {
+        let path = std::ffi::CString::new(self.root.as_os_str().as_encoded_bytes())
+            .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, "a NUL in the path"))?;
+        // SAFETY: statvfs fills the zeroed struct it is given for a NUL-terminated path.
+        let mut stats: libc::statvfs = unsafe { std::mem::zeroed() };
+        if unsafe { libc::statvfs(path.as_ptr(), &mut stats) } != 0 {
+            return Err(io::Error::last_os_error());
+        }
+        Ok(stats.f_bavail.saturating_mul(stats.f_frsize))
+    }
+
+    /// Whether the disk is too full to take uploads or store results: then uploads get 503
+    /// `storage_full`, `/readyz` says not ready and workers wait before starting a job.
+    pub fn storage_low(&self) -> bool {
+        self.free_bytes().is_ok_and(|free| free < STORAGE_RESERVE)
     }
 
     pub fn database(&self) -> PathBuf {

@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::sync::Mutex;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use super::worker::{FinishedJob, JobHook, JobOutcome};
 
@@ -71,6 +71,9 @@ struct Families {
     job_failures: BTreeMap<String, u64>,
     uploads_rejected: BTreeMap<String, u64>,
     mean_job_secs: f64,
+    /// When the last job finished, and a running mean of the time between finishes.
+    last_finish: Option<Instant>,
+    mean_finish_gap_secs: Option<f64>,
 }
 
 /// Instantaneous values read when `/metrics` is scraped.
@@ -83,6 +86,7 @@ pub struct Gauges {
     pub connections_open: usize,
     pub connections_limit: usize,
     pub uploads_receiving: usize,
+    pub log_lines_dropped: u64,
 }
 
 pub struct Metrics {
@@ -100,6 +104,8 @@ impl Default for Metrics {
                 job_failures: BTreeMap::new(),
                 uploads_rejected: BTreeMap::new(),
                 mean_job_secs: INITIAL_MEAN_JOB_SECS,
+                last_finish: None,
+                mean_finish_gap_secs: None,
             }),
         }
     }
@@ -133,9 +139,21 @@ impl Metrics {
             .or_default() += 1;
     }
 
-    /// A running mean of job durations, for estimating when a full queue has room again.
+    /// A running mean of job durations.
     pub fn mean_job_duration(&self) -> Duration {
         Duration::from_secs_f64(self.lock().mean_job_secs)
+    }
+
+    /// When a full queue will likely have room again: a slot frees each time a worker takes
+    /// the next job, so this is the queue's drain rate, the time between finishes (gaps longer
+    /// than a job are idle time and count as one job), or before any, a job's time shared
+    /// among the workers.
+    pub fn time_to_free_slot(&self, workers: usize) -> Duration {
+        let families = self.lock();
+        let seconds = families
+            .mean_finish_gap_secs
+            .unwrap_or(families.mean_job_secs / workers.max(1) as f64);
+        Duration::from_secs_f64(seconds)
     }
 
     pub fn render(&self, gauges: &Gauges) -> String {
@@ -216,6 +234,17 @@ impl Metrics {
         }
         family(
             &mut out,
+            "spinrate_log_lines_dropped_total",
+            "counter",
+            "Log lines that could not be written (a full or closed stderr) and were dropped.",
+        );
+        let _ = writeln!(
+            out,
+            "spinrate_log_lines_dropped_total {}",
+            gauges.log_lines_dropped
+        );
+        family(
+            &mut out,
             "spinrate_job_duration_seconds",
             "histogram",
             "Wall time of finished measurements.",
@@ -273,6 +302,14 @@ impl JobHook for Metrics {
         families.job_seconds.observe(seconds);
         families.mean_job_secs =
             (1.0 - MEAN_WEIGHT) * families.mean_job_secs + MEAN_WEIGHT * seconds;
+        let now = Instant::now();
+        if let Some(last) = families.last_finish.replace(now) {
+            let gap = (now - last).as_secs_f64().min(families.mean_job_secs);
+            let mean = families
+                .mean_finish_gap_secs
+                .map_or(gap, |mean| (1.0 - MEAN_WEIGHT) * mean + MEAN_WEIGHT * gap);
+            families.mean_finish_gap_secs = Some(mean);
+        }
         let status = match job.outcome {
             JobOutcome::Succeeded(_) => "succeeded",
             JobOutcome::Failed(error) => {
@@ -303,6 +340,14 @@ mod tests {
     use super::*;
 
     #[test]
+    fn before_any_job_finished_a_slot_is_expected_after_a_job_shared_among_the_workers() {
+        let metrics = Metrics::default();
+        let job = Duration::from_secs_f64(INITIAL_MEAN_JOB_SECS);
+        assert_eq!(metrics.time_to_free_slot(2), job / 2);
+        assert_eq!(metrics.time_to_free_slot(0), job);
+    }
+
+    #[test]
     fn exposition_has_counters_gauges_and_cumulative_buckets() {
         let metrics = Metrics::default();
         metrics.record_request("/v1/jobs/{id}", "GET", 200, Duration::from_millis(3));
@@ -317,6 +362,7 @@ mod tests {
             connections_open: 5,
             connections_limit: 256,
             uploads_receiving: 1,
+            log_lines_dropped: 4,
         });
         assert!(text.contains(
             "spinrate_http_requests_total{route=\"/v1/jobs/{id}\",method=\"GET\",status=\"200\"} 2"
@@ -330,6 +376,7 @@ mod tests {
         assert!(text.contains("spinrate_queue_depth 3\n"));
         assert!(text.contains("spinrate_http_connections_open 5\n"));
         assert!(text.contains("spinrate_uploads_receiving 1\n"));
+        assert!(text.contains("spinrate_log_lines_dropped_total 4\n"));
         assert!(text.contains("spinrate_uploads_rejected_total{code=\"queue_full\"} 1"));
         assert!(text.contains("# TYPE spinrate_job_duration_seconds histogram"));
         assert_eq!(escape("a\"b\\c\nd"), "a\\\"b\\\\c\\nd");

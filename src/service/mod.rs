@@ -21,6 +21,7 @@ pub mod dashboard;
 pub mod error;
 pub mod files;
 pub mod job;
+pub mod logging;
 pub mod metadata;
 pub mod metrics;
 pub mod pictures;
@@ -119,6 +120,7 @@ const HTTP_DRAIN: Duration = Duration::from_secs(10);
 pub async fn start(config: Config, components: Components) -> Result<RunningService, StartError> {
     let root = config.data_dir.clone();
     let auth = config.auth;
+    let max_attempts = i64::from(config.max_attempts);
     let startup = tokio::task::spawn_blocking(move || -> Result<_, StartError> {
         let data_dir_error = |source: files::OpenError| StartError::DataDir {
             dir: root.display().to_string(),
@@ -131,7 +133,7 @@ pub async fn start(config: Config, components: Components) -> Result<RunningServ
                 dir: root.display().to_string(),
             });
         }
-        let recovery = store.recover(&job::timestamp_now())?;
+        let recovery = store.recover(&job::timestamp_now(), max_attempts)?;
         let removed = data
             .remove_leftovers(&store.job_ids()?)
             .map_err(|error| data_dir_error(error.into()))?;
@@ -139,6 +141,7 @@ pub async fn start(config: Config, components: Components) -> Result<RunningServ
             queued = recovery.queued.len(),
             requeued_interrupted = recovery.requeued,
             canceled_interrupted = recovery.canceled,
+            failed_retries_exhausted = recovery.exhausted,
             removed_leftovers = removed,
             "database ready"
         );
@@ -255,18 +258,18 @@ pub fn run(args: ServeArgs) -> i32 {
     let config = match Config::parse(args) {
         Ok(config) => config,
         Err(message) => {
-            eprintln!("spinrate serve: {message}");
+            logging::stderr_line(&format!("spinrate serve: {message}"));
             return 2;
         }
     };
-    init_logging(config.log_format);
+    logging::init(config.log_format);
     // Before the data directory and the port: a missing runtime library or model is a
     // configuration error, reported once here instead of failing every job.
     let tracker = match build_tracker(&tracker_choice) {
         Ok(tracker) => tracker,
         Err(error) => {
             tracing::error!(code = error.code(), %error, "cannot set up the tracker");
-            eprintln!("spinrate serve: {}: {error}", error.code());
+            logging::stderr_line(&format!("spinrate serve: {}: {error}", error.code()));
             return 2;
         }
     };
@@ -278,7 +281,9 @@ pub fn run(args: ServeArgs) -> i32 {
     {
         Ok(runtime) => runtime,
         Err(error) => {
-            eprintln!("spinrate serve: cannot start the async runtime: {error}");
+            logging::stderr_line(&format!(
+                "spinrate serve: cannot start the async runtime: {error}"
+            ));
             return 1;
         }
     };
@@ -287,7 +292,7 @@ pub fn run(args: ServeArgs) -> i32 {
             Ok(service) => service,
             Err(error) => {
                 tracing::error!(%error, "cannot start");
-                eprintln!("spinrate serve: {error}");
+                logging::stderr_line(&format!("spinrate serve: {error}"));
                 return 1;
             }
         };
@@ -315,26 +320,5 @@ async fn wait_for_stop_signal() -> &'static str {
     tokio::select! {
         _ = terminate.recv() => "SIGTERM",
         _ = tokio::signal::ctrl_c() => "SIGINT",
-    }
-}
-
-fn init_logging(format: LogFormat) {
-    use tracing_subscriber::EnvFilter;
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
-    let builder = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_writer(std::io::stderr);
-    let installed = match format {
-        LogFormat::Text => builder.try_init(),
-        // Span fields (the job id) are on every line under "span".
-        LogFormat::Json => builder
-            .json()
-            .with_current_span(true)
-            .with_span_list(false)
-            .try_init(),
-    };
-    if installed.is_err() {
-        tracing::debug!("a log subscriber was already installed");
     }
 }

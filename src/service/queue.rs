@@ -101,6 +101,10 @@ impl JobQueue {
         before != state.waiting.len()
     }
 
+    pub fn is_closed(&self) -> bool {
+        self.lock().closed
+    }
+
     /// Stops handing out jobs and refuses reservations; waiting jobs stay stored as queued.
     pub fn close(&self) {
         self.lock().closed = true;

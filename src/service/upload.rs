@@ -124,7 +124,7 @@ async fn stream_to_file(
     max_video_bytes: u64,
     multipart_error: &impl Fn(MultipartError) -> ApiError,
 ) -> Result<Streamed, ApiError> {
-    let io_error = |e: std::io::Error| ApiError::Internal(format!("writing an upload: {e}"));
+    let io_error = |e: std::io::Error| ApiError::from_io("writing an upload", &e);
     let mut file = tokio::fs::File::create(path).await.map_err(io_error)?;
     let mut bytes = 0u64;
     let mut hash = Fnv64::default();

@@ -23,7 +23,7 @@ use super::files::DataDir;
 use super::job::{JobError, JobRecord, timestamp_now};
 use super::metadata::JobMetadata;
 use super::queue::JobQueue;
-use super::store::{Finish, Store};
+use super::store::{Finish, Store, StoreError};
 use crate::engine::{DecodeLimits, Engine, EngineError, JobControl, Measurement};
 
 /// How a finished job ended, as hooks see it.
@@ -285,7 +285,58 @@ impl Drop for AliveGuard<'_> {
 fn worker_loop(context: &WorkerContext) {
     let _alive = AliveGuard(&context.board);
     while let Some(id) = context.queue.pop() {
+        if !wait_for_storage(context) {
+            break; // shutting down: the job is still stored as queued
+        }
         run_job(context, id);
+    }
+}
+
+/// How often a worker looks again at a full disk, or retries a failed state write (doubling
+/// up to the longest).
+const STORAGE_POLL: Duration = Duration::from_secs(1);
+const WRITE_RETRY_FIRST: Duration = Duration::from_millis(250);
+const WRITE_RETRY_LONGEST: Duration = Duration::from_secs(15);
+
+/// Waits while the disk is too full to store a result (measuring a job whose result cannot be
+/// kept only wastes it); false when the service stops meanwhile.
+fn wait_for_storage(context: &WorkerContext) -> bool {
+    if !context.data.storage_low() {
+        return true;
+    }
+    tracing::warn!("the data directory's disk is full; waiting for space before the next job");
+    while context.data.storage_low() {
+        if context.queue.is_closed() {
+            return false;
+        }
+        std::thread::sleep(STORAGE_POLL);
+    }
+    tracing::info!("disk space is back; taking jobs again");
+    true
+}
+
+/// Runs a state write until it succeeds: a locked database or a full disk passes, and the job
+/// must not stay `running` in a live process. Gives up only when the service stops (the next
+/// start recovers the job).
+fn write_with_retry<T>(
+    context: &WorkerContext,
+    what: &str,
+    mut write: impl FnMut() -> Result<T, StoreError>,
+) -> Option<T> {
+    let mut delay = WRITE_RETRY_FIRST;
+    loop {
+        match write() {
+            Ok(value) => return Some(value),
+            Err(error) if context.queue.is_closed() => {
+                tracing::error!(%error, what, "could not store; the next start will recover the job");
+                return None;
+            }
+            Err(error) => {
+                tracing::warn!(%error, what, retry_in_ms = delay.as_millis() as u64, "could not store; retrying");
+                std::thread::sleep(delay);
+                delay = (delay * 2).min(WRITE_RETRY_LONGEST);
+            }
+        }
     }
 }
 
@@ -327,6 +378,7 @@ fn run_job(context: &WorkerContext, id: Uuid) {
         } => finish(context, &job, &metadata, &outcome, duration),
         Measured::Interrupted => match context.store.requeue(id, job.attempts) {
             Ok(_) => tracing::info!("stopped for shutdown; back in the queue"),
+            // Shutting down: the next start puts it back in the queue.
             Err(error) => {
                 tracing::error!(%error, "could not requeue; the next start will recover it");
             }
@@ -428,11 +480,13 @@ fn finish(
         JobOutcome::Failed(error) => Finish::Failed(error.clone()),
         JobOutcome::Canceled => Finish::Canceled,
     };
-    match context
-        .store
-        .finish(job.id, job.attempts, &timestamp_now(), &final_state)
-    {
-        Ok(true) => match outcome {
+    let stored = write_with_retry(context, "the final state", || {
+        context
+            .store
+            .finish(job.id, job.attempts, &timestamp_now(), &final_state)
+    });
+    match stored {
+        Some(true) => match outcome {
             JobOutcome::Succeeded(m) => tracing::info!(
                 rpm = m.rpm,
                 status = ?m.status,
@@ -447,10 +501,8 @@ fn finish(
             ),
             JobOutcome::Canceled => tracing::info!("canceled"),
         },
-        Ok(false) => tracing::warn!("the job was no longer running this attempt; result dropped"),
-        Err(error) => {
-            tracing::error!(%error, "could not store the result; the next start will rerun the job");
-        }
+        Some(false) => tracing::warn!("the job was no longer running this attempt; result dropped"),
+        None => {}
     }
 }
 

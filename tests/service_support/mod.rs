@@ -47,14 +47,51 @@ pub fn clip(dir: &Path, name: &str, rpm: f64, frames: usize) -> PathBuf {
 pub struct TestServer {
     pub service: Option<RunningService>,
     pub base: String,
-    pub data_dir: tempfile::TempDir,
+    pub data_dir: DataFolder,
     pub client: reqwest::Client,
+}
+
+/// The server's data directory: a fresh temporary one, or one the test chose.
+pub struct DataFolder {
+    path: PathBuf,
+    _temporary: Option<tempfile::TempDir>,
+}
+
+impl DataFolder {
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
 }
 
 impl TestServer {
     /// Starts the service in-process on 127.0.0.1:0 with a fresh data directory.
     pub async fn start(configure: impl FnOnce(&mut Config), components: Components) -> Self {
-        let data_dir = tempfile::tempdir().expect("temp dir");
+        let temporary = tempfile::tempdir().expect("temp dir");
+        let folder = DataFolder {
+            path: temporary.path().to_owned(),
+            _temporary: Some(temporary),
+        };
+        Self::start_with(folder, configure, components).await
+    }
+
+    /// Starts the service in-process on 127.0.0.1:0 with `data_dir` as its data directory.
+    pub async fn start_in(
+        data_dir: &Path,
+        configure: impl FnOnce(&mut Config),
+        components: Components,
+    ) -> Self {
+        let folder = DataFolder {
+            path: data_dir.to_owned(),
+            _temporary: None,
+        };
+        Self::start_with(folder, configure, components).await
+    }
+
+    async fn start_with(
+        data_dir: DataFolder,
+        configure: impl FnOnce(&mut Config),
+        components: Components,
+    ) -> Self {
         let mut config = Config::new(data_dir.path(), "127.0.0.1:0");
         configure(&mut config);
         let service = spinrate::service::start(config, components)

@@ -59,6 +59,32 @@ pub enum StoreError {
     Corrupt(String),
 }
 
+/// What a failed database call means for its caller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StoreFault {
+    /// Another connection holds the write lock: retry shortly.
+    Busy,
+    /// The disk is full: retry once space is freed.
+    Full,
+    /// Anything else.
+    Other,
+}
+
+impl StoreError {
+    pub fn fault(&self) -> StoreFault {
+        let Self::Sqlite(rusqlite::Error::SqliteFailure(error, _)) = self else {
+            return StoreFault::Other;
+        };
+        match error.code {
+            rusqlite::ErrorCode::DatabaseBusy | rusqlite::ErrorCode::DatabaseLocked => {
+                StoreFault::Busy
+            }
+            rusqlite::ErrorCode::DiskFull => StoreFault::Full,
+            _ => StoreFault::Other,
+        }
+    }
+}
+
 /// What the upload handler stores for a new job.
 #[derive(Debug, Clone)]
 pub struct NewJob {
@@ -102,11 +128,17 @@ pub struct Recovery {
     pub requeued: usize,
     /// Jobs found `running` with a cancel request: finished as canceled.
     pub canceled: usize,
+    /// Jobs found `running` that had been started the most times allowed: failed with
+    /// `retries_exhausted`.
+    pub exhausted: usize,
     /// Every queued job, oldest first: the queue's content at start.
     pub queued: Vec<Uuid>,
 }
 
-const BUSY_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long a call waits for another connection's write lock before it fails as busy: short,
+/// so an upload hears `database_busy` (503 + Retry-After) quickly; the workers retry their
+/// writes themselves.
+const BUSY_TIMEOUT: Duration = Duration::from_secs(2);
 /// Idle connections kept for reuse; more are opened under load and closed after.
 const IDLE_CONNECTIONS: usize = 8;
 
@@ -371,13 +403,23 @@ impl Store {
 
     /// Start-up: jobs left `running` by a stopped process go back to `queued` (or to
     /// `canceled` when a cancel was requested), and the queue is every queued job.
-    pub fn recover(&self, now: &str) -> Result<Recovery, StoreError> {
+    pub fn recover(&self, now: &str, max_attempts: i64) -> Result<Recovery, StoreError> {
         self.with_conn(|conn| {
             let tx = conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
             let canceled = tx.execute(
                 "UPDATE jobs SET status = 'canceled', finished_at = ?1, revision = revision + 1 \
                  WHERE status = 'running' AND cancel_requested = 1",
                 [now],
+            )?;
+            // Each start of a job counts; one found running again had its process die under
+            // it, and a clip that takes the process down every time must not loop forever.
+            let exhausted = tx.execute(
+                "UPDATE jobs SET status = 'failed', finished_at = ?1, revision = revision + 1, \
+                 error_code = 'retries_exhausted', \
+                 error_message = 'the measurement was started ' || attempts || \
+                 ' times and never finished: the service stopped or crashed during each' \
+                 WHERE status = 'running' AND attempts >= ?2",
+                params![now, max_attempts],
             )?;
             let requeued = tx.execute(
                 "UPDATE jobs SET status = 'queued', progress = 0, revision = revision + 1 \
@@ -398,6 +440,7 @@ impl Store {
             Ok(Recovery {
                 requeued,
                 canceled,
+                exhausted,
                 queued,
             })
         })
@@ -707,7 +750,7 @@ mod tests {
             store.cancel(doomed.id, "t").unwrap(),
             CancelOutcome::Requested(_)
         ));
-        let recovery = store.recover("t").unwrap();
+        let recovery = store.recover("t", 3).unwrap();
         assert_eq!((recovery.requeued, recovery.canceled), (1, 1));
         assert_eq!(recovery.queued, vec![interrupted.id, waiting.id]);
         assert_eq!(
@@ -716,6 +759,30 @@ mod tests {
         );
         let again = store.claim(interrupted.id, "t").unwrap().unwrap();
         assert_eq!(again.attempts, 2);
+    }
+
+    #[test]
+    fn a_job_found_running_after_its_last_allowed_start_fails_with_retries_exhausted() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("db.sqlite")).unwrap();
+        let crashing = store.insert(&new_job(None)).unwrap().unwrap();
+        for start in 1..=3 {
+            let claimed = store.claim(crashing.id, "t").unwrap().unwrap();
+            assert_eq!(claimed.attempts, start);
+            // The process dies mid-job; the next start finds it running.
+            let recovery = store.recover("t", 3).unwrap();
+            let expect_exhausted = usize::from(start == 3);
+            assert_eq!(recovery.exhausted, expect_exhausted, "start {start}");
+        }
+        let job = store.get(crashing.id).unwrap().unwrap();
+        assert_eq!(job.status, JobStatus::Failed);
+        let error = job.error.unwrap();
+        assert_eq!(error.code, "retries_exhausted");
+        assert!(
+            error.message.contains("started 3 times"),
+            "{}",
+            error.message
+        );
     }
 
     #[test]
@@ -750,8 +817,16 @@ mod tests {
             .unwrap();
         assert_eq!(owned.owner, Some(owner));
         let mine = store.list(Some(owner), &[], None, 10).unwrap();
-        assert_eq!(mine.iter().map(|j| j.id).collect::<Vec<_>>(), vec![owned.id]);
-        assert!(store.list(Some(Uuid::now_v7()), &[], None, 10).unwrap().is_empty());
+        assert_eq!(
+            mine.iter().map(|j| j.id).collect::<Vec<_>>(),
+            vec![owned.id]
+        );
+        assert!(
+            store
+                .list(Some(Uuid::now_v7()), &[], None, 10)
+                .unwrap()
+                .is_empty()
+        );
         assert_eq!(store.jobs_in_flight(owner).unwrap(), 1);
     }
 }
