@@ -11,7 +11,7 @@ async fn post_raw(content_type: Option<&str>, body: impl Into<Body>) -> (StatusC
     if let Some(content_type) = content_type {
         request = request.header(header::CONTENT_TYPE, content_type);
     }
-    let response = spinrate::guidance::http::router::<()>()
+    let response = spinrate::service::capture_profile::router::<()>()
         .oneshot(request.body(body.into()).unwrap())
         .await
         .unwrap();

@@ -4,12 +4,12 @@
 //! - [`physics`]: rim blur, aliasing limits, clip length, exposure/ISO trade-off.
 //! - [`profile`]: a Camera2 capture profile for a speed range and a camera's capabilities.
 //! - [`upload`]: warnings for a clip that was already filmed.
-//! - [`http`]: `POST /v1/capture-profile`.
+//!
+//! Its HTTP route, `POST /v1/capture-profile`, is the service's (`service::capture_profile`).
 //!
 //! The thresholds below are shared by profiles and upload checks so that a clip filmed as
 //! recommended passes the checks.
 
-pub mod http;
 pub mod physics;
 pub mod profile;
 pub mod upload;

@@ -13,7 +13,7 @@ use axum::extract::{
 use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{MethodRouter, get, post};
+use axum::routing::{get, post};
 use axum::{Json, Router};
 use futures_util::StreamExt;
 use serde_json::{Value, json};
@@ -28,6 +28,9 @@ use super::access::{self, Caller, UploadRates};
 use super::config::{self, Config};
 use super::error::ApiError;
 use super::files::{DataDir, clip_file_name};
+use super::http::{
+    Endpoint, blocking, if_none_match, not_modified, parse_job_id, security_headers, set_etag,
+};
 use super::job::{JobRecord, JobStatus, timestamp_now};
 use super::metrics::{Gauges, Metrics};
 use super::queue::JobQueue;
@@ -122,26 +125,9 @@ impl AppState {
     }
 }
 
-/// One route: method, path template (axum and OpenAPI share the `{param}` syntax), handler.
-pub struct Endpoint {
-    pub method: Method,
-    pub path: &'static str,
-    pub handler: MethodRouter<AppState>,
-}
-
-impl Endpoint {
-    fn new(method: Method, path: &'static str, handler: MethodRouter<AppState>) -> Self {
-        Self {
-            method,
-            path,
-            handler,
-        }
-    }
-}
-
 /// Every route of the service. Other areas add theirs here, one `list.extend(...)` line each,
 /// with handlers written as `MethodRouter<AppState>` (stateless handlers fit as they are).
-pub fn endpoints(config: &Config) -> Vec<Endpoint> {
+pub fn endpoints(config: &Config) -> Vec<Endpoint<AppState>> {
     let upload_limit =
         usize::try_from(upload::body_limit(config.max_upload_bytes)).unwrap_or(usize::MAX);
     let mut list = vec![
@@ -173,7 +159,7 @@ pub fn route_list() -> Vec<(Method, &'static str)> {
     endpoints(&Config::new(".", "127.0.0.1:0"))
         .into_iter()
         .map(|e| (e.method, e.path))
-        .chain(crate::guidance::http::route_list())
+        .chain(super::capture_profile::route_list())
         .collect()
 }
 
@@ -184,7 +170,7 @@ pub fn app(state: AppState) -> Router {
     for endpoint in endpoints(state.config()) {
         router = router.route(endpoint.path, endpoint.handler);
     }
-    router = router.merge(crate::guidance::http::router());
+    router = router.merge(super::capture_profile::router());
     let body_idle = state.config().http.body_idle_timeout;
     router
         .fallback(route_not_found)
@@ -199,10 +185,11 @@ pub fn app(state: AppState) -> Router {
             state.clone(),
             record_request,
         ))
+        .layer(middleware::from_fn(security_headers))
         // Images are already compressed, and the default predicate leaves them alone.
         .layer(CompressionLayer::new())
         .layer(PropagateRequestIdLayer::x_request_id())
-        .layer(TraceLayer::new_for_http())
+        .layer(TraceLayer::new_for_http().make_span_with(request_span))
         .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid))
         .with_state(state)
 }
@@ -241,6 +228,23 @@ async fn record_request(State(state): State<AppState>, request: Request, next: N
     response
 }
 
+/// The span of one request: every log line of the request, its blocking work included,
+/// carries the request id a client or proxy sent (or the one made for it), as does the
+/// `X-Request-Id` response header.
+fn request_span(request: &axum::http::Request<Body>) -> tracing::Span {
+    let request_id = request
+        .headers()
+        .get("x-request-id")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("-");
+    tracing::info_span!(
+        "request",
+        request_id,
+        method = %request.method(),
+        uri = %request.uri(),
+    )
+}
+
 /// Every request has a deadline: an upload's covers receiving, probing and storing it.
 async fn limit_time(State(state): State<AppState>, request: Request, next: Next) -> Response {
     let limits = &state.config().http;
@@ -264,19 +268,6 @@ async fn limit_time(State(state): State<AppState>, request: Request, next: Next)
             ApiError::RequestTimeout(limit).into_response()
         }
     }
-}
-
-/// Runs blocking work (SQLite, file moves, probing) off the async runtime's threads.
-async fn blocking<R: Send + 'static>(
-    work: impl FnOnce() -> R + Send + 'static,
-) -> Result<R, ApiError> {
-    tokio::task::spawn_blocking(work)
-        .await
-        .map_err(|e| ApiError::Internal(format!("a blocking task failed: {e}")))
-}
-
-pub(super) fn parse_job_id(text: &str) -> Result<Uuid, ApiError> {
-    Uuid::parse_str(text).map_err(|_| ApiError::JobNotFound)
 }
 
 fn job_response(status: StatusCode, job: &JobRecord) -> Response {
@@ -574,31 +565,6 @@ async fn get_job(
         return Ok(not_modified(&etag));
     }
     Ok(job_response(StatusCode::OK, &job))
-}
-
-/// True when the client's `If-None-Match` already names this representation (weak compare).
-pub(super) fn if_none_match(headers: &HeaderMap, etag: &str) -> bool {
-    headers
-        .get_all(header::IF_NONE_MATCH)
-        .iter()
-        .filter_map(|v| v.to_str().ok())
-        .flat_map(|v| v.split(','))
-        .map(|tag| tag.trim().trim_start_matches("W/"))
-        .any(|tag| tag == "*" || tag == etag)
-}
-
-/// Sets the `ETag` header (left out if the tag is not a valid header value).
-pub(super) fn set_etag(headers: &mut HeaderMap, etag: &str) {
-    if let Ok(value) = HeaderValue::from_str(etag) {
-        headers.insert(header::ETAG, value);
-    }
-}
-
-/// An empty `304 Not Modified` carrying the representation's `ETag`.
-pub(super) fn not_modified(etag: &str) -> Response {
-    let mut response = StatusCode::NOT_MODIFIED.into_response();
-    set_etag(response.headers_mut(), etag);
-    response
 }
 
 // ---------------------------------------------------------------- GET /v1/jobs

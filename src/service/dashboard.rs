@@ -8,7 +8,7 @@ use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 
-use super::api::{Endpoint, if_none_match, set_etag};
+use super::http::{Endpoint, if_none_match, set_etag};
 
 struct Asset {
     body: &'static str,
@@ -56,7 +56,7 @@ const CONTENT_SECURITY_POLICY: &str = "default-src 'none'; script-src 'self'; st
      frame-ancestors 'none'";
 
 /// The dashboard's routes, for [`super::api::endpoints`].
-pub fn endpoints() -> Vec<Endpoint> {
+pub fn endpoints<S: Clone + Send + Sync + 'static>() -> Vec<Endpoint<S>> {
     vec![
         Endpoint {
             method: Method::GET,
@@ -77,7 +77,7 @@ pub fn endpoints() -> Vec<Endpoint> {
 }
 
 /// `GET /openapi.yaml`, served like the page's assets.
-pub fn api_description() -> Endpoint {
+pub fn api_description<S: Clone + Send + Sync + 'static>() -> Endpoint<S> {
     Endpoint {
         method: Method::GET,
         path: "/openapi.yaml",
@@ -104,14 +104,6 @@ fn serve(asset: &'static Asset, request: &HeaderMap) -> Response {
     // Revalidated on every load (a cheap 304), so a new binary's page is seen at once.
     headers.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
     headers.insert(
-        header::X_CONTENT_TYPE_OPTIONS,
-        HeaderValue::from_static("nosniff"),
-    );
-    headers.insert(
-        header::REFERRER_POLICY,
-        HeaderValue::from_static("no-referrer"),
-    );
-    headers.insert(
         header::CONTENT_SECURITY_POLICY,
         HeaderValue::from_static(CONTENT_SECURITY_POLICY),
     );
@@ -127,7 +119,8 @@ mod tests {
         for asset in [&PAGE, &SCRIPT, &STYLE] {
             assert!(!asset.body.contains("http://") && !asset.body.contains("https://"));
         }
-        for route in endpoints().iter().map(|e| e.path).filter(|p| *p != "/") {
+        let routes = endpoints::<()>();
+        for route in routes.iter().map(|e| e.path).filter(|p| *p != "/") {
             assert!(PAGE.body.contains(route), "the page loads {route}");
         }
         assert!(!PAGE.body.contains("<script>"), "no inline script (CSP)");

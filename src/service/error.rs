@@ -12,6 +12,7 @@ use super::job::JobStatus;
 use super::metadata::MetadataError;
 use super::store::{StoreError, StoreFault};
 use crate::engine::EngineError;
+use crate::guidance::Infeasible;
 
 #[derive(Debug)]
 pub enum ApiError {
@@ -77,6 +78,18 @@ pub enum ApiError {
     BodyTimeout(std::time::Duration),
     /// The whole request took longer than allowed.
     RequestTimeout(std::time::Duration),
+    /// `POST /v1/capture-profile` without a JSON content type.
+    NotJsonContent,
+    BodyTooLarge(String),
+    UnreadableBody(String),
+    MalformedJson(String),
+    /// A capture request's value that does not fit (the field when one is at fault).
+    InvalidField {
+        field: Option<String>,
+        message: String,
+    },
+    /// The camera cannot meet the capture request, for these reasons.
+    CaptureInfeasible(Infeasible),
     JobAlreadyFinished(JobStatus),
     JobNotFinished(JobStatus),
     NoDiagnostics(JobStatus),
@@ -125,6 +138,12 @@ impl ApiError {
             | Self::DatabaseBusy
             | Self::StorageFull => StatusCode::SERVICE_UNAVAILABLE,
             Self::BodyTimeout(_) | Self::RequestTimeout(_) => StatusCode::REQUEST_TIMEOUT,
+            Self::NotJsonContent => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            Self::BodyTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
+            Self::UnreadableBody(_) | Self::MalformedJson(_) => StatusCode::BAD_REQUEST,
+            Self::InvalidField { .. } | Self::CaptureInfeasible(_) => {
+                StatusCode::UNPROCESSABLE_ENTITY
+            }
             Self::JobAlreadyFinished(_) | Self::JobNotFinished(_) => StatusCode::CONFLICT,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
@@ -162,6 +181,12 @@ impl ApiError {
             Self::DatabaseBusy => "database_busy",
             Self::StorageFull => "storage_full",
             Self::BodyTimeout(_) => "body_timeout",
+            Self::NotJsonContent => "unsupported_media_type",
+            Self::BodyTooLarge(_) => "body_too_large",
+            Self::UnreadableBody(_) => "unreadable_body",
+            Self::MalformedJson(_) => "malformed_json",
+            Self::InvalidField { .. } => "invalid_field",
+            Self::CaptureInfeasible(_) => "capture_infeasible",
             Self::RequestTimeout(_) => "request_timeout",
             Self::JobAlreadyFinished(_) => "job_already_finished",
             Self::JobNotFinished(_) => "job_not_finished",
@@ -242,6 +267,13 @@ impl ApiError {
             Self::StorageFull => {
                 "the service's storage is full; nothing was kept, retry later".into()
             }
+            Self::NotJsonContent => {
+                "send the request as JSON with Content-Type: application/json".into()
+            }
+            Self::BodyTooLarge(why) | Self::UnreadableBody(why) => why.clone(),
+            Self::MalformedJson(why) => format!("the body is not valid JSON: {why}"),
+            Self::InvalidField { message, .. } => message.clone(),
+            Self::CaptureInfeasible(infeasible) => infeasible.to_string(),
             Self::BodyTimeout(limit) => format!(
                 "the request body stalled for more than {} s; the upload was dropped",
                 limit.as_secs_f64()
@@ -267,6 +299,8 @@ impl ApiError {
         match self {
             Self::InvalidMetadata { field, .. } => Some(field),
             Self::InvalidQuery { param, .. } => Some(param),
+            Self::InvalidField { field, .. } => field.as_deref(),
+            Self::CaptureInfeasible(infeasible) => infeasible.reasons.first().map(|r| r.field),
             _ => None,
         }
     }
@@ -319,6 +353,9 @@ impl IntoResponse for ApiError {
         let mut error = json!({"code": self.code(), "message": self.message()});
         if let Some(field) = self.field() {
             error["field"] = field.into();
+        }
+        if let Self::CaptureInfeasible(infeasible) = &self {
+            error["reasons"] = json!(infeasible.reasons);
         }
         let mut response = (status, Json(json!({ "error": error }))).into_response();
         let headers = response.headers_mut();

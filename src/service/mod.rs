@@ -16,10 +16,12 @@
 
 pub mod access;
 pub mod api;
+pub mod capture_profile;
 pub mod config;
 pub mod dashboard;
 pub mod error;
 pub mod files;
+pub mod http;
 pub mod job;
 pub mod logging;
 pub mod metadata;

@@ -10,8 +10,9 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 
 use super::access::Caller;
-use super::api::{AppState, Endpoint, if_none_match, parse_job_id, set_etag};
+use super::api::AppState;
 use super::error::ApiError;
+use super::http::{Endpoint, if_none_match, parse_job_id, set_etag};
 use super::job::JobStatus;
 use super::worker::{FinishedJob, JobHook, JobOutcome};
 use crate::engine::DecodeLimits;
@@ -57,7 +58,7 @@ impl JobHook for DiagnosticPictures {
 }
 
 /// The picture routes, for [`super::api::endpoints`].
-pub fn endpoints() -> Vec<Endpoint> {
+pub fn endpoints() -> Vec<Endpoint<AppState>> {
     vec![
         Endpoint {
             method: axum::http::Method::GET,
