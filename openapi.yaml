@@ -480,7 +480,7 @@ paths:
                 value:
                   expected_rpm: {min: 0, max: 400}
                   object: {radius_px: 200}
-                  arm_count: 3
+                  blade_count: 3
                   light: {level: bright_indoor}
                   video_size: {width: 1920, height: 1080}
                   camera:
@@ -496,7 +496,7 @@ paths:
                 value:
                   expected_rpm: {min: 0, max: 500}
                   object: {radius_px: 200}
-                  arm_count: 3
+                  blade_count: 3
                   light: {auto_exposure_time_ns: 4000000, auto_sensitivity: 200}
                   video_size: {width: 1920, height: 1080}
                   camera:
@@ -514,7 +514,7 @@ paths:
                 value:
                   expected_rpm: {min: 300, max: 2500}
                   object: {diameter_fraction: 0.8}
-                  arm_count: 1
+                  blade_count: 1
                   light: {lux: 20000}
                   camera:
                     control_ae_available_target_fps_ranges:
@@ -533,7 +533,7 @@ paths:
                 value:
                   expected_rpm: {min: 300, max: 2500}
                   object: {diameter_fraction: 0.8}
-                  arm_count: 1
+                  blade_count: 1
                   light: {lux: 20000}
                   camera:
                     control_ae_available_target_fps_ranges:
@@ -805,7 +805,7 @@ components:
       type: object
       description: |
         Optional camera settings and measurement hints, as a JSON part. `null` means absent;
-        unknown fields are refused (422 naming the field).
+        unknown fields and repeated keys are refused (422 `invalid_metadata` naming the field).
       additionalProperties: false
       properties:
         fps:
@@ -823,12 +823,25 @@ components:
           exclusiveMaximum: 90
           description: Angle between the camera's axis and the rotation axis (0 = head-on).
         expected_rpm:
-          type: array
-          description: '[lo, hi] with 0 ≤ lo < hi ≤ 1000000.'
-          items: {type: number}
-          minItems: 2
-          maxItems: 2
-        blade_count: {type: integer, minimum: 1, maximum: 360}
+          description: |
+            `{"min", "max"}` with 0 ≤ min < max ≤ 1000000, as in the capture profile (the pair
+            `[min, max]` is accepted too). Stored and shown as `{"min", "max"}`.
+          oneOf:
+            - type: object
+              required: [min, max]
+              additionalProperties: false
+              properties:
+                min: {type: number}
+                max: {type: number}
+            - type: array
+              items: {type: number}
+              minItems: 2
+              maxItems: 2
+        blade_count:
+          type: integer
+          minimum: 1
+          maximum: 360
+          description: Identical blades or arms (`arm_count` is accepted as its other name).
         roi:
           description: Region of interest in display pixels, at least 16×16, inside the picture.
           oneOf:
@@ -1155,13 +1168,14 @@ components:
             at_width: {type: integer, minimum: 16, maximum: 16384}
             at_height: {type: integer, minimum: 16, maximum: 16384}
             diameter_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
-        arm_count:
+        blade_count:
           type: integer
           minimum: 1
           maximum: 360
           description: |
-            Identical arms or blades (k-fold symmetry), if known. Without it the limits assume an
-            object without symmetry (warning `arm_count_unknown`).
+            Identical arms or blades (k-fold symmetry), if known (`arm_count` is accepted as its
+            older name). Without it the limits assume an object without symmetry (warning
+            `arm_count_unknown`).
         light:
           type: object
           description: |

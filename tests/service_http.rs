@@ -55,9 +55,10 @@ async fn an_upload_is_measured_and_served_with_etags_diagnostics_and_metrics() {
         accepted["status"].as_str(),
         Some("queued" | "running")
     ));
+    // Sent in the older pair spelling, kept in the one spelling the API shares.
     assert_eq!(
         accepted["metadata"]["expected_rpm"],
-        serde_json::json!([20.0, 200.0])
+        serde_json::json!({"min": 20.0, "max": 200.0})
     );
     assert_eq!(accepted["input"]["clip"]["width"], 320);
     assert!(accepted["created_at"].as_str().unwrap().ends_with('Z'));

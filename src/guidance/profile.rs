@@ -83,8 +83,9 @@ const CAPABILITY_NAMES: [(&str, u32); 19] = [
 pub struct CaptureRequest {
     pub expected_rpm: ExpectedRpm,
     pub object: ObjectSize,
-    /// Identical arms or blades (k-fold symmetry), if known.
-    pub arm_count: Option<u32>,
+    /// Identical arms or blades (k-fold symmetry), if known; `arm_count` is its older name.
+    #[serde(alias = "arm_count")]
+    pub blade_count: Option<u32>,
     pub light: Option<LightInput>,
     /// The size the video will be recorded at (default 1920×1080).
     pub video_size: Option<VideoSize>,
@@ -93,11 +94,35 @@ pub struct CaptureRequest {
     pub camera: CameraCapabilities,
 }
 
+/// `{"min", "max"}`, or `[min, max]` as the upload metadata once spelled it.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(from = "ExpectedRpmWire")]
 pub struct ExpectedRpm {
     pub min: f64,
     pub max: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum ExpectedRpmWire {
+    Named(NamedBounds),
+    Pair([f64; 2]),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NamedBounds {
+    min: f64,
+    max: f64,
+}
+
+impl From<ExpectedRpmWire> for ExpectedRpm {
+    fn from(wire: ExpectedRpmWire) -> Self {
+        match wire {
+            ExpectedRpmWire::Named(NamedBounds { min, max })
+            | ExpectedRpmWire::Pair([min, max]) => Self { min, max },
+        }
+    }
 }
 
 /// The object's size in the picture: either its radius in pixels (at `at_width`×`at_height`,
@@ -268,7 +293,7 @@ pub struct ValidRequest {
     /// Object radius in pixels of the recorded video.
     pub radius_px: f64,
     pub video: (u32, u32),
-    pub arm_count: Option<u32>,
+    pub blade_count: Option<u32>,
     pub light: Light,
     pub max_blur_px: f64,
     /// True when the caller set the blur limit, which makes it a requirement.
@@ -290,10 +315,10 @@ pub fn parse(request: &CaptureRequest) -> Result<ValidRequest, FieldError> {
     };
     let radius_px = parse_object(&request.object, video)?;
 
-    if let Some(arms) = request.arm_count
+    if let Some(arms) = request.blade_count
         && !(1..=360).contains(&arms)
     {
-        return Err(field_error("arm_count", "must be between 1 and 360"));
+        return Err(field_error("blade_count", "must be between 1 and 360"));
     }
 
     let light = match &request.light {
@@ -316,7 +341,7 @@ pub fn parse(request: &CaptureRequest) -> Result<ValidRequest, FieldError> {
         rpm,
         radius_px,
         video,
-        arm_count: request.arm_count,
+        blade_count: request.blade_count,
         light,
         max_blur_px,
         blur_limit_required: request.max_blur_px.is_some(),
@@ -755,7 +780,7 @@ fn best_range(ranges: &[FpsRange], manual: bool) -> Option<FpsRange> {
 /// Picks the session in order of preference; `None` when nothing covers `max_rpm`.
 fn choose_session(request: &ValidRequest) -> Option<SessionChoice> {
     let camera = &request.camera;
-    let arms = request.arm_count.unwrap_or(1);
+    let arms = request.blade_count.unwrap_or(1);
     let mut candidates = Vec::new();
     if let Some(range) = best_range(&camera.regular_fps, camera.manual.is_some()) {
         candidates.push((SessionKind::Regular, range, camera.manual));
@@ -955,7 +980,7 @@ fn capture_settings(
 /// Turns a checked request into a profile, or the reasons it cannot be met.
 pub fn plan(request: &ValidRequest) -> Result<CaptureProfile, Infeasible> {
     let max_rpm = request.rpm.hi;
-    let arms = request.arm_count.unwrap_or(1);
+    let arms = request.blade_count.unwrap_or(1);
     let radius = request.radius_px;
     let Some(session) = choose_session(request) else {
         return Err(Infeasible {
@@ -971,13 +996,13 @@ pub fn plan(request: &ValidRequest) -> Result<CaptureProfile, Infeasible> {
     let fps = f64::from(fps_u32);
     let mut warnings = Vec::new();
 
-    if request.arm_count.is_none() {
+    if request.blade_count.is_none() {
         warnings.push(CaptureWarning::new(
             WarningCode::ArmCountUnknown,
             format!(
                 "The number of identical arms is not known, so the limits assume an object \
                  without symmetry. An object with k identical arms looks the same every 360°/k \
-                 and aliases from {:.0}/k RPM at {fps_u32} fps: give arm_count, or mark one arm.",
+                 and aliases from {:.0}/k RPM at {fps_u32} fps: give blade_count, or mark one arm.",
                 aliasing_limit_rpm(fps, 1)
             ),
         ));
@@ -1135,7 +1160,7 @@ pub fn plan(request: &ValidRequest) -> Result<CaptureProfile, Infeasible> {
 /// Why no session covers the request (called when [`choose_session`] found none).
 fn infeasible_reasons(request: &ValidRequest) -> Vec<Reason> {
     let max_rpm = request.rpm.hi;
-    let arms = request.arm_count.unwrap_or(1);
+    let arms = request.blade_count.unwrap_or(1);
     let fastest = fastest_fps(&request.camera);
     // The aliasing limit is strict: fps must exceed rpm/30 (times k for a symmetric object).
     let needed_fps = |k: u32| (max_rpm * f64::from(k) / 30.0).floor() + 1.0;
@@ -1287,7 +1312,7 @@ mod tests {
                 at_height: None,
                 diameter_fraction: None,
             },
-            arm_count: arms,
+            blade_count: arms,
             light: Some(LightInput {
                 lux: Some(1000.0),
                 level: None,
@@ -1581,7 +1606,7 @@ mod tests {
         check(&|r| r.object.diameter_fraction = Some(0.5), "object");
         check(&|r| r.object.radius_px = Some(-3.0), "object.radius_px");
         check(&|r| r.object.radius_px = Some(1500.0), "object.radius_px");
-        check(&|r| r.arm_count = Some(0), "arm_count");
+        check(&|r| r.blade_count = Some(0), "blade_count");
         check(&|r| r.max_blur_px = Some(0.0), "max_blur_px");
         check(
             &|r| r.light.as_mut().unwrap().level = Some(LightLevel::Dim),

@@ -14,6 +14,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::post;
 
 use super::error::ApiError;
+use super::http::serde_error_field;
 use crate::guidance::profile::{CaptureRequest, GuidanceError, recommend};
 
 pub const CAPTURE_PROFILE_PATH: &str = "/v1/capture-profile";
@@ -88,24 +89,8 @@ fn decode(body: &[u8]) -> Result<CaptureRequest, ApiError> {
         let path = error.path().to_string();
         let message = error.into_inner().to_string();
         ApiError::InvalidField {
-            field: data_error_field(&path, &message),
+            field: serde_error_field(&path, &message),
             message,
         }
     })
-}
-
-/// The field a serde data error is about: its path, plus the field name for missing and
-/// unknown fields (whose path is the enclosing object).
-fn data_error_field(path: &str, message: &str) -> Option<String> {
-    let named = ["missing field `", "unknown field `"]
-        .iter()
-        .find_map(|prefix| message.strip_prefix(prefix))
-        .and_then(|rest| rest.split('`').next());
-    let parent = (path != "." && !path.is_empty()).then_some(path);
-    match (parent, named) {
-        (Some(parent), Some(name)) if !parent.ends_with(name) => Some(format!("{parent}.{name}")),
-        (Some(parent), _) => Some(parent.to_owned()),
-        (None, Some(name)) => Some(name.to_owned()),
-        (None, None) => None,
-    }
 }

@@ -59,6 +59,22 @@ pub fn not_modified(etag: &str) -> Response {
     response
 }
 
+/// The field a serde data error is about: its path, plus the field name for missing, unknown
+/// and duplicate fields (whose path is the enclosing object); `None` for the whole body.
+pub fn serde_error_field(path: &str, message: &str) -> Option<String> {
+    let named = ["missing field `", "unknown field `", "duplicate field `"]
+        .iter()
+        .find_map(|prefix| message.strip_prefix(prefix))
+        .and_then(|rest| rest.split('`').next());
+    let parent = (path != "." && !path.is_empty()).then_some(path);
+    match (parent, named) {
+        (Some(parent), Some(name)) if !parent.ends_with(name) => Some(format!("{parent}.{name}")),
+        (Some(parent), _) => Some(parent.to_owned()),
+        (None, Some(name)) => Some(name.to_owned()),
+        (None, None) => None,
+    }
+}
+
 /// Headers on every response: no content sniffing, no referrer leaking job URLs.
 pub async fn security_headers(request: Request, next: Next) -> Response {
     let mut response = next.run(request).await;

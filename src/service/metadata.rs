@@ -2,7 +2,10 @@
 //! measurement hints. [`JobMetadata::parse`] is the only way to build one, so a value of the
 //! type is always valid; errors name the offending field.
 
+use serde::Deserialize;
 use serde_json::{Map, Value, json};
+
+use super::http::serde_error_field;
 
 use crate::engine::{ClipInfo, DecodeLimits, MeasureOptions, Method, Roi, RpmRange, TimeWindow};
 use crate::guidance::UploadFacts;
@@ -46,75 +49,95 @@ fn invalid(field: &str, message: impl Into<String>) -> MetadataError {
     }
 }
 
+/// The wire form: every known field, typed where a type says enough. Deserialized straight
+/// from the bytes, so a repeated key is refused (`duplicate field`), not last-wins, and an
+/// unknown one too (a typo in a hint must not be ignored).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WireMetadata {
+    fps: Option<f64>,
+    iso: Option<f64>,
+    exposure_ns: Option<u64>,
+    focus_distance: Option<f64>,
+    device: Option<String>,
+    view_angle_deg: Option<f64>,
+    /// `{"min", "max"}`, or `[min, max]` as earlier clients sent it.
+    expected_rpm: Option<Value>,
+    /// `arm_count` is the capture profile's older name for it.
+    #[serde(alias = "arm_count")]
+    blade_count: Option<u64>,
+    roi: Option<Value>,
+    window: Option<Value>,
+    method: Option<String>,
+}
+
 impl JobMetadata {
     /// Parses and validates the JSON text of a `metadata` part (also how stored metadata is
-    /// read back: [`JobMetadata::to_json`] writes the same shape). `null` means absent;
-    /// unknown fields are refused so a typo in a hint is not silently ignored.
+    /// read back: [`JobMetadata::to_json`] writes the same shape). `null` means absent.
     pub fn parse(bytes: &[u8]) -> Result<Self, MetadataError> {
-        let value: Value =
-            serde_json::from_slice(bytes).map_err(|e| MetadataError::NotJson(e.to_string()))?;
-        let Value::Object(map) = value else {
-            return Err(invalid("metadata", "must be a JSON object"));
-        };
-        Self::from_map(&map)
+        let mut json = serde_json::Deserializer::from_slice(bytes);
+        let wire: WireMetadata = serde_path_to_error::deserialize(&mut json).map_err(|error| {
+            let path = error.path().to_string();
+            let inner = error.into_inner();
+            if inner.is_data() {
+                let message = inner.to_string();
+                let field =
+                    serde_error_field(&path, &message).unwrap_or_else(|| "metadata".to_owned());
+                invalid(&field, with_known_fields(message))
+            } else {
+                MetadataError::NotJson(inner.to_string())
+            }
+        })?;
+        json.end()
+            .map_err(|e| MetadataError::NotJson(e.to_string()))?;
+        Self::from_wire(wire)
     }
 
-    fn from_map(map: &Map<String, Value>) -> Result<Self, MetadataError> {
-        let mut meta = Self::default();
-        for (key, value) in map {
-            if value.is_null() {
-                continue;
-            }
-            let field = key.as_str();
-            match field {
-                "fps" => meta.fps = Some(number_in(value, field, 0.0, false, 10_000.0)?),
-                "iso" => meta.iso = Some(number_in(value, field, 1.0, true, 10_000_000.0)?),
-                "exposure_ns" => {
-                    meta.exposure_ns = Some(integer_in(value, field, 1, 60_000_000_000)?);
-                }
-                "focus_distance" => {
-                    meta.focus_distance = Some(number_in(value, field, 0.0, true, 1.0e6)?);
-                }
-                "device" => meta.device = Some(device_name(value)?),
-                "view_angle_deg" => {
-                    let angle = number_in(value, field, 0.0, true, 90.0)?;
-                    if angle >= 90.0 {
-                        return Err(invalid(field, "must be below 90° (90° is edge-on)"));
-                    }
-                    meta.view_angle_deg = Some(angle);
-                }
-                "expected_rpm" => {
-                    let [lo, hi] = number_pair(value, field)?;
-                    let (Some(lo), Some(hi)) = (lo, hi) else {
-                        return Err(invalid(field, "needs both bounds: [lo, hi]"));
-                    };
-                    meta.expected_rpm = Some(RpmRange::new(lo, hi).map_err(|e| invalid(field, e))?);
-                }
-                "blade_count" => meta.blade_count = Some(integer_in(value, field, 1, 360)? as u32),
-                "roi" => meta.roi = Some(roi(value)?),
-                "window" => {
-                    let [start, end] = number_pair(value, field)?;
-                    let start = start.ok_or_else(|| invalid(field, "start must be a number"))?;
-                    meta.window = Some(
-                        TimeWindow::new(start, end.unwrap_or(f64::INFINITY))
-                            .map_err(|e| invalid(field, e))?,
-                    );
-                }
-                "method" => {
-                    let text = value
-                        .as_str()
-                        .ok_or_else(|| invalid(field, "must be a string"))?;
-                    meta.method = Some(Method::parse(text).map_err(|e| invalid(field, e))?);
-                }
-                other => {
+    fn from_wire(wire: WireMetadata) -> Result<Self, MetadataError> {
+        let view_angle_deg = wire
+            .view_angle_deg
+            .map(|angle| {
+                let angle = number_in(angle, "view_angle_deg", 0.0, true, 90.0)?;
+                if angle >= 90.0 {
                     return Err(invalid(
-                        other,
-                        format!("unknown field; the known ones are {FIELDS}"),
+                        "view_angle_deg",
+                        "must be below 90° (90° is edge-on)",
                     ));
                 }
-            }
-        }
-        Ok(meta)
+                Ok(angle)
+            })
+            .transpose()?;
+        Ok(Self {
+            fps: wire
+                .fps
+                .map(|v| number_in(v, "fps", 0.0, false, 10_000.0))
+                .transpose()?,
+            iso: wire
+                .iso
+                .map(|v| number_in(v, "iso", 1.0, true, 10_000_000.0))
+                .transpose()?,
+            exposure_ns: wire
+                .exposure_ns
+                .map(|v| integer_in(v, "exposure_ns", 1, 60_000_000_000))
+                .transpose()?,
+            focus_distance: wire
+                .focus_distance
+                .map(|v| number_in(v, "focus_distance", 0.0, true, 1.0e6))
+                .transpose()?,
+            device: wire.device.map(device_name).transpose()?,
+            view_angle_deg,
+            expected_rpm: wire.expected_rpm.as_ref().map(rpm_range).transpose()?,
+            blade_count: wire
+                .blade_count
+                .map(|v| integer_in(v, "blade_count", 1, 360).map(|v| v as u32))
+                .transpose()?,
+            roi: wire.roi.as_ref().map(roi).transpose()?,
+            window: wire.window.as_ref().map(window).transpose()?,
+            method: wire
+                .method
+                .map(|text| Method::parse(&text).map_err(|e| invalid("method", e)))
+                .transpose()?,
+        })
     }
 
     /// Checks the hints against what the probe found in the clip.
@@ -198,7 +221,7 @@ impl JobMetadata {
         put("view_angle_deg", self.view_angle_deg.map(Value::from));
         put(
             "expected_rpm",
-            self.expected_rpm.map(|r| json!([r.lo, r.hi])),
+            self.expected_rpm.map(|r| json!({"min": r.lo, "max": r.hi})),
         );
         put("blade_count", self.blade_count.map(Value::from));
         put(
@@ -235,15 +258,14 @@ fn number(value: &Value, field: &str) -> Result<f64, MetadataError> {
 
 /// A number in `lo..=hi`, or `lo<..=hi` when `lo_inclusive` is false.
 fn number_in(
-    value: &Value,
+    v: f64,
     field: &str,
     lo: f64,
     lo_inclusive: bool,
     hi: f64,
 ) -> Result<f64, MetadataError> {
-    let v = number(value, field)?;
     let above_lo = if lo_inclusive { v >= lo } else { v > lo };
-    if above_lo && v <= hi {
+    if v.is_finite() && above_lo && v <= hi {
         Ok(v)
     } else {
         let bracket = if lo_inclusive { '[' } else { '(' };
@@ -254,14 +276,67 @@ fn number_in(
     }
 }
 
-fn integer_in(value: &Value, field: &str, lo: u64, hi: u64) -> Result<u64, MetadataError> {
-    let v = value
-        .as_u64()
-        .ok_or_else(|| invalid(field, format!("must be a whole number ≥ 0, not {value}")))?;
+fn integer_in(v: u64, field: &str, lo: u64, hi: u64) -> Result<u64, MetadataError> {
     if (lo..=hi).contains(&v) {
         Ok(v)
     } else {
         Err(invalid(field, format!("{v} is out of range [{lo}, {hi}]")))
+    }
+}
+
+fn whole_number(value: &Value, field: &str) -> Result<u64, MetadataError> {
+    value
+        .as_u64()
+        .ok_or_else(|| invalid(field, format!("must be a whole number ≥ 0, not {value}")))
+}
+
+/// `{"min", "max"}` (the one spelling the capture profile shares) or `[min, max]`.
+fn rpm_range(value: &Value) -> Result<RpmRange, MetadataError> {
+    let field = "expected_rpm";
+    let (lo, hi) = match value {
+        Value::Object(map) => {
+            if let Some(extra) = map.keys().find(|k| !matches!(k.as_str(), "min" | "max")) {
+                return Err(invalid(
+                    field,
+                    format!("unknown key {extra:?}; expected min, max"),
+                ));
+            }
+            let bound = |key: &str| {
+                map.get(key)
+                    .filter(|v| !v.is_null())
+                    .map(|v| number(v, field))
+                    .transpose()
+            };
+            (bound("min")?, bound("max")?)
+        }
+        _ => {
+            let [lo, hi] = number_pair(value, field)?;
+            (lo, hi)
+        }
+    };
+    let (Some(lo), Some(hi)) = (lo, hi) else {
+        return Err(invalid(
+            field,
+            "needs both bounds: {\"min\": …, \"max\": …}",
+        ));
+    };
+    RpmRange::new(lo, hi).map_err(|e| invalid(field, e))
+}
+
+/// `[start, end]`, `end` `null` for the clip's end.
+fn window(value: &Value) -> Result<TimeWindow, MetadataError> {
+    let field = "window";
+    let [start, end] = number_pair(value, field)?;
+    let start = start.ok_or_else(|| invalid(field, "start must be a number"))?;
+    TimeWindow::new(start, end.unwrap_or(f64::INFINITY)).map_err(|e| invalid(field, e))
+}
+
+/// A serde message that names the unknown field gets the list of known ones.
+fn with_known_fields(message: String) -> String {
+    if message.starts_with("unknown field") {
+        format!("unknown field; the known ones are {FIELDS}")
+    } else {
+        message
     }
 }
 
@@ -281,14 +356,11 @@ fn number_pair(value: &Value, field: &str) -> Result<[Option<f64>; 2], MetadataE
     Ok([side(&items[0])?, side(&items[1])?])
 }
 
-fn device_name(value: &Value) -> Result<String, MetadataError> {
-    let text = value
-        .as_str()
-        .ok_or_else(|| invalid("device", "must be a string"))?;
+fn device_name(text: String) -> Result<String, MetadataError> {
     if text.trim().is_empty() || text.chars().count() > 200 || text.chars().any(char::is_control) {
         return Err(invalid("device", "must be 1–200 printable characters"));
     }
-    Ok(text.to_owned())
+    Ok(text)
 }
 
 /// `{"x","y","width","height"}` or `[x, y, width, height]`, in display pixels.
@@ -323,7 +395,12 @@ fn roi(value: &Value) -> Result<Roi, MetadataError> {
     };
     let mut numbers = Vec::with_capacity(4);
     for part in parts {
-        numbers.push(integer_in(part, field, 0, u64::from(u32::MAX))?);
+        numbers.push(integer_in(
+            whole_number(part, field)?,
+            field,
+            0,
+            u64::from(u32::MAX),
+        )?);
     }
     Roi::parse(&format!(
         "{},{},{},{}",
@@ -390,6 +467,33 @@ mod tests {
         assert_eq!(field_of(r#"{"method": "magic"}"#), "method");
         assert_eq!(field_of(r#"{"expected_rmp": [1, 2]}"#), "expected_rmp");
         assert_eq!(field_of("[1, 2]"), "metadata");
+    }
+
+    #[test]
+    fn repeated_keys_are_refused_and_both_spellings_of_the_hints_are_one() {
+        assert_eq!(field_of(r#"{"fps": 30, "fps": 60}"#), "fps");
+        assert_eq!(
+            field_of(r#"{"blade_count": 3, "arm_count": 4}"#),
+            "blade_count"
+        );
+        let named = JobMetadata::parse(br#"{"expected_rpm": {"min": 10, "max": 90}}"#).unwrap();
+        let paired = JobMetadata::parse(br#"{"expected_rpm": [10, 90]}"#).unwrap();
+        assert_eq!(named, paired);
+        assert_eq!(
+            named.to_json()["expected_rpm"],
+            json!({"min": 10.0, "max": 90.0})
+        );
+        let aliased = JobMetadata::parse(br#"{"arm_count": 3}"#).unwrap();
+        assert_eq!(aliased.blade_count, Some(3));
+        assert_eq!(field_of(r#"{"expected_rpm": {"min": 10}}"#), "expected_rpm");
+        assert_eq!(
+            field_of(r#"{"expected_rpm": {"lo": 1, "max": 2}}"#),
+            "expected_rpm"
+        );
+        assert!(matches!(
+            JobMetadata::parse(br#"{"fps": 30} trailing"#),
+            Err(MetadataError::NotJson(_))
+        ));
     }
 
     #[test]

@@ -396,7 +396,7 @@ function cameraFacts(job) {
 
 function hintFacts(job) {
   const m = job.metadata || {};
-  const range = Array.isArray(m.expected_rpm) ? `${m.expected_rpm[0]}–${m.expected_rpm[1]} RPM` : null;
+  const range = m.expected_rpm ? `${m.expected_rpm.min}–${m.expected_rpm.max} RPM` : null;
   const window = Array.isArray(m.window)
     ? `${m.window[0]} s – ${m.window[1] === null ? "end" : `${m.window[1]} s`}`
     : null;
@@ -625,7 +625,7 @@ function formMetadata() {
   if (lo !== null || hi !== null) {
     if (lo === null || hi === null) problems.push([lo === null ? "rpm-min" : "rpm-max", "Give both bounds of the expected speed."]);
     else if (!(lo >= 0 && hi > lo)) problems.push(["rpm-max", "The upper bound must be above the lower one (both ≥ 0)."]);
-    else meta.expected_rpm = [lo, hi];
+    else meta.expected_rpm = { min: lo, max: hi };
   }
   const start = value("window-start");
   const end = value("window-end");
