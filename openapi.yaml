@@ -373,6 +373,84 @@ paths:
         '304':
           description: Unchanged since the ETag in `If-None-Match`.
 
+  /capture:
+    get:
+      operationId: capturePage
+      security: []
+      summary: 'The phone capture page (HTML): film, upload and read the answer from a phone''s browser.'
+      responses:
+        '200':
+          description: The file (with an ETag; `If-None-Match` gets 304).
+          content:
+            text/html:
+              schema: {type: string}
+        '304':
+          description: Unchanged.
+  /capture/capture.js:
+    get:
+      operationId: captureJs
+      security: []
+      summary: 'The capture page''s script.'
+      responses:
+        '200':
+          description: The file (with an ETag; `If-None-Match` gets 304).
+          content:
+            text/javascript:
+              schema: {type: string}
+        '304':
+          description: Unchanged.
+  /capture/capture.css:
+    get:
+      operationId: captureCss
+      security: []
+      summary: 'The capture page''s style sheet.'
+      responses:
+        '200':
+          description: The file (with an ETag; `If-None-Match` gets 304).
+          content:
+            text/css:
+              schema: {type: string}
+        '304':
+          description: Unchanged.
+  /capture/manifest.webmanifest:
+    get:
+      operationId: captureManifestWebmanifest
+      security: []
+      summary: 'The web app manifest, so the capture page installs to the home screen.'
+      responses:
+        '200':
+          description: The file (with an ETag; `If-None-Match` gets 304).
+          content:
+            application/manifest+json:
+              schema: {type: string}
+        '304':
+          description: Unchanged.
+  /capture/icon-192.png:
+    get:
+      operationId: captureIcon192Png
+      security: []
+      summary: 'The app icon, 192×192.'
+      responses:
+        '200':
+          description: The file (with an ETag; `If-None-Match` gets 304).
+          content:
+            image/png:
+              schema: {type: string}
+        '304':
+          description: Unchanged.
+  /capture/icon-512.png:
+    get:
+      operationId: captureIcon512Png
+      security: []
+      summary: 'The app icon, 512×512.'
+      responses:
+        '200':
+          description: The file (with an ETag; `If-None-Match` gets 304).
+          content:
+            image/png:
+              schema: {type: string}
+        '304':
+          description: Unchanged.
   /openapi.yaml:
     get:
       security: []

@@ -5,16 +5,13 @@
 //!
 //! Needs `chromium` and `chromedriver` on PATH (`scripts/setup.sh` installs both).
 
+mod browser_support;
 mod service_support;
 
-use std::future::Future;
-use std::net::TcpListener;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use futures_util::FutureExt;
-use serde_json::{Value, json};
+use browser_support::{Driver, artifacts_dir, with_browser};
+use serde_json::json;
 use service_support::{TestServer, clip, metrics};
 use spinrate::render::{PLOT_WIDTH, overlay_size};
 use spinrate::service::Components;
@@ -22,264 +19,7 @@ use spinrate::service::access::{AuthMode, new_token, token_sha256};
 use spinrate::service::job::timestamp_now;
 use spinrate::service::store::{KeyLimits, NewKey, Store};
 
-const ELEMENT_KEY: &str = "element-6066-11e4-a52e-4f735466cecf";
 const JOB_LIMIT: Duration = Duration::from_secs(180);
-
-fn on_path(program: &str) -> Option<PathBuf> {
-    std::env::split_paths(&std::env::var_os("PATH")?)
-        .map(|dir| dir.join(program))
-        .find(|path| path.is_file())
-}
-
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .and_then(|listener| listener.local_addr())
-        .expect("a free port")
-        .port()
-}
-
-fn artifacts_dir() -> PathBuf {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/test-artifacts");
-    std::fs::create_dir_all(&dir).expect("artifact directory");
-    dir
-}
-
-/// A chromedriver process of this test; killed when dropped.
-struct Driver {
-    child: Child,
-    base: String,
-}
-
-impl Drop for Driver {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-impl Driver {
-    async fn start(http: &reqwest::Client) -> Self {
-        let program = on_path("chromedriver")
-            .expect("chromedriver is not on PATH: run scripts/setup.sh (installs chromium-driver)");
-        let port = free_port();
-        let child = Command::new(program)
-            .arg(format!("--port={port}"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("chromedriver starts");
-        let driver = Self {
-            child,
-            base: format!("http://127.0.0.1:{port}"),
-        };
-        let started = Instant::now();
-        loop {
-            if let Ok(response) = http.get(format!("{}/status", driver.base)).send().await
-                && let Ok(status) = response.json::<Value>().await
-                && status["value"]["ready"] == true
-            {
-                return driver;
-            }
-            assert!(
-                started.elapsed() < Duration::from_secs(20),
-                "chromedriver did not become ready"
-            );
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
-    }
-}
-
-/// One browser session.
-struct Browser {
-    http: reqwest::Client,
-    session: String,
-}
-
-impl Browser {
-    async fn open(http: &reqwest::Client, driver: &Driver, profile: &Path) -> Self {
-        let chromium = on_path("chromium")
-            .expect("chromium is not on PATH: run scripts/setup.sh (installs chromium)");
-        let capabilities = json!({"capabilities": {"alwaysMatch": {
-            "browserName": "chrome",
-            "goog:chromeOptions": {
-                "binary": chromium,
-                "args": [
-                    "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                    "--no-first-run", "--disable-background-networking",
-                    "--disable-component-update", "--disable-sync",
-                    "--window-size=1280,900",
-                    format!("--user-data-dir={}", profile.display()),
-                ],
-            },
-        }}});
-        let response: Value = http
-            .post(format!("{}/session", driver.base))
-            .json(&capabilities)
-            .send()
-            .await
-            .expect("new session request")
-            .json()
-            .await
-            .expect("new session answer");
-        let session = response["value"]["sessionId"]
-            .as_str()
-            .unwrap_or_else(|| panic!("no browser session: {response}"));
-        Self {
-            http: http.clone(),
-            session: format!("{}/session/{session}", driver.base),
-        }
-    }
-
-    async fn command(&self, method: reqwest::Method, path: &str, body: Value) -> Value {
-        let url = format!("{}{path}", self.session);
-        let mut request = self.http.request(method.clone(), &url);
-        if method != reqwest::Method::GET && method != reqwest::Method::DELETE {
-            request = request.json(&body);
-        }
-        let response: Value = request
-            .send()
-            .await
-            .unwrap_or_else(|e| panic!("{method} {path}: {e}"))
-            .json()
-            .await
-            .unwrap_or_else(|e| panic!("{method} {path}: {e}"));
-        if let Some(error) = response["value"]["error"].as_str() {
-            panic!(
-                "WebDriver {method} {path}: {error}: {}",
-                response["value"]["message"]
-            );
-        }
-        response["value"].clone()
-    }
-
-    async fn post(&self, path: &str, body: Value) -> Value {
-        self.command(reqwest::Method::POST, path, body).await
-    }
-
-    async fn goto(&self, url: &str) {
-        self.post("/url", json!({ "url": url })).await;
-    }
-
-    async fn script(&self, script: &str) -> Value {
-        self.post("/execute/sync", json!({"script": script, "args": []}))
-            .await
-    }
-
-    async fn find(&self, css: &str) -> String {
-        let found = self
-            .post("/element", json!({"using": "css selector", "value": css}))
-            .await;
-        found[ELEMENT_KEY]
-            .as_str()
-            .unwrap_or_else(|| panic!("no element {css}: {found}"))
-            .to_owned()
-    }
-
-    async fn type_into(&self, css: &str, text: &str) {
-        let element = self.find(css).await;
-        self.post(
-            &format!("/element/{element}/value"),
-            json!({ "text": text }),
-        )
-        .await;
-    }
-
-    async fn click(&self, css: &str) {
-        let element = self.find(css).await;
-        self.post(&format!("/element/{element}/click"), json!({}))
-            .await;
-    }
-
-    /// Evaluates `expression` until it is truthy; returns its value.
-    async fn wait_for(&self, what: &str, expression: &str, limit: Duration) -> Value {
-        let script = format!("return ({expression}) || null;");
-        let started = Instant::now();
-        loop {
-            let value = self.script(&script).await;
-            if !value.is_null() {
-                return value;
-            }
-            if started.elapsed() > limit {
-                let page = self.script("return document.body.innerText;").await;
-                panic!("timed out waiting for {what}; the page says:\n{page}");
-            }
-            tokio::time::sleep(Duration::from_millis(200)).await;
-        }
-    }
-
-    async fn cdp(&self, command: &str, params: Value) -> Value {
-        self.post(
-            "/goog/cdp/execute",
-            json!({"cmd": command, "params": params}),
-        )
-        .await
-    }
-
-    /// A PNG of the whole page (not just the viewport).
-    async fn full_page_screenshot(&self, path: &Path) {
-        let metrics = self.cdp("Page.getLayoutMetrics", json!({})).await;
-        let size = &metrics["cssContentSize"];
-        let shot = self
-            .cdp(
-                "Page.captureScreenshot",
-                json!({
-                    "format": "png",
-                    "captureBeyondViewport": true,
-                    "clip": {"x": 0, "y": 0, "width": size["width"], "height": size["height"], "scale": 1},
-                }),
-            )
-            .await;
-        let data = shot["data"].as_str().expect("screenshot data");
-        std::fs::write(path, decode_base64(data)).expect("screenshot written");
-    }
-}
-
-fn decode_base64(text: &str) -> Vec<u8> {
-    let value = |c: u8| -> u32 {
-        match c {
-            b'A'..=b'Z' => u32::from(c - b'A'),
-            b'a'..=b'z' => u32::from(c - b'a') + 26,
-            b'0'..=b'9' => u32::from(c - b'0') + 52,
-            b'+' => 62,
-            b'/' => 63,
-            _ => panic!("not base64: {c}"),
-        }
-    };
-    let bytes: Vec<u8> = text.bytes().filter(|c| !c.is_ascii_whitespace()).collect();
-    let mut out = Vec::with_capacity(bytes.len() / 4 * 3);
-    for chunk in bytes.chunks(4) {
-        let data: Vec<u8> = chunk.iter().copied().filter(|&c| c != b'=').collect();
-        let mut n = 0u32;
-        for (i, &c) in data.iter().enumerate() {
-            n |= value(c) << (18 - 6 * i);
-        }
-        out.extend(
-            n.to_be_bytes()[1..]
-                .iter()
-                .take(data.len().saturating_sub(1)),
-        );
-    }
-    out
-}
-
-/// Runs the browser part, then always ends the session (so no chromium is left behind)
-/// before reporting a failure.
-async fn with_browser<F, Fut>(driver: &Driver, http: &reqwest::Client, body: F)
-where
-    F: FnOnce(Browser) -> Fut,
-    Fut: Future<Output = Browser>,
-{
-    let profile = tempfile::tempdir().expect("browser profile directory");
-    let browser = Browser::open(http, driver, profile.path()).await;
-    let session = browser.session.clone();
-    let outcome = std::panic::AssertUnwindSafe(body(browser))
-        .catch_unwind()
-        .await;
-    let _ = http.delete(&session).send().await;
-    if let Err(panic) = outcome {
-        std::panic::resume_unwind(panic);
-    }
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_clip_uploaded_through_the_dashboard_is_measured_and_shown() {
@@ -324,7 +64,7 @@ async fn a_clip_uploaded_through_the_dashboard_is_measured_and_shown() {
     let idle_base = idle.base.clone();
     let idle_http = http.clone();
 
-    with_browser(&driver, &http, |browser| async move {
+    with_browser(&driver, &http, &[], |browser| async move {
         browser.goto(&format!("{base}/")).await;
         browser
             .wait_for(

@@ -865,3 +865,77 @@ fn bare_decode_counts_every_frame() {
     assert_eq!((stats.width, stats.height), (160, 120));
     assert!(stats.seconds > 0.0);
 }
+
+/// What browsers' MediaRecorder writes: WebM (VP8 or VP9) with Opus sound and no index or
+/// duration (a live stream's layout), Safari's fragmented MP4, and timestamps that start late.
+#[test]
+fn what_browsers_record_decodes_with_every_frame_timed_from_zero() {
+    let dir = tempfile::tempdir().unwrap();
+    let source = write(dir.path(), "source.mp4", &small_spec());
+    let reference = decode_all(&source);
+    let sound = "-f lavfi -t 1 -i sine=frequency=440:sample_rate=48000";
+    // (file, encoders needed, ffmpeg output options, codec, container)
+    let cases = [
+        (
+            "recorder-vp8.webm",
+            ["libvpx", "libopus"],
+            "-map 0:v -map 1:a -c:v libvpx -b:v 2M -deadline realtime -c:a libopus -live 1",
+            "vp8",
+            "webm",
+        ),
+        (
+            "recorder-vp9.webm",
+            ["libvpx-vp9", "libopus"],
+            "-map 0:v -map 1:a -c:v libvpx-vp9 -b:v 0 -crf 30 -deadline realtime -c:a libopus \
+             -live 1",
+            "vp9",
+            "webm",
+        ),
+        (
+            "safari-fragmented.mp4",
+            ["libx264", "aac"],
+            "-map 0:v -map 1:a -c:v libx264 -c:a aac \
+             -movflags frag_keyframe+empty_moov+default_base_moof",
+            "h264",
+            "mp4",
+        ),
+        (
+            "late-start.webm",
+            ["libvpx", "libopus"],
+            "-map 0:v -map 1:a -c:v libvpx -b:v 2M -deadline realtime -c:a libopus \
+             -output_ts_offset 3.25",
+            "vp8",
+            "webm",
+        ),
+    ];
+    for (name, encoders, options, codec, container) in cases {
+        if let Some(missing) = encoders.iter().find(|e| !has_encoder(e)) {
+            println!("note: ffmpeg lacks the {missing} encoder; skipping {name}");
+            continue;
+        }
+        let path = dir.path().join(name);
+        let mut args = vec!["-i", source.to_str().unwrap()];
+        args.extend(sound.split_whitespace());
+        args.extend(options.split_whitespace());
+        args.push(path.to_str().unwrap());
+        run_ffmpeg(&args);
+        let clip = decode_all(&path);
+        assert_eq!(clip.frames.len(), 30, "{name}");
+        let names = (
+            clip.reading.info.codec.as_str(),
+            clip.reading.info.container.as_str(),
+        );
+        assert_eq!(names, (codec, container), "{name}");
+        for (index, frame) in clip.frames.iter().enumerate() {
+            let error = (frame.t_s - index as f64 / 30.0).abs();
+            assert!(error < 1.5e-3, "{name} frame {index}: {} s", frame.t_s);
+        }
+        let fps = clip.reading.info.measured_fps;
+        assert!((fps - 30.0).abs() < 0.5, "{name}: {fps} fps");
+        let difference = mean_abs_gray_diff(&clip, &reference);
+        assert!(
+            difference < 4.0,
+            "{name}: grey differs from the source by {difference}"
+        );
+    }
+}

@@ -150,6 +150,7 @@ pub fn endpoints(config: &Config) -> Vec<Endpoint<AppState>> {
     ];
     list.extend(super::pictures::endpoints());
     list.extend(super::dashboard::endpoints());
+    list.extend(super::capture::endpoints());
     list.push(super::dashboard::api_description());
     list
 }

@@ -10,19 +10,26 @@ use axum::routing::get;
 
 use super::http::{Endpoint, if_none_match, set_etag};
 
-struct Asset {
+/// A file compiled into the binary, served with its ETag (also the capture page's, see
+/// [`super::capture`]).
+pub(super) struct Asset {
     body: &'static str,
     content_type: &'static str,
     etag: OnceLock<String>,
 }
 
 impl Asset {
-    const fn new(body: &'static str, content_type: &'static str) -> Self {
+    pub(super) const fn new(body: &'static str, content_type: &'static str) -> Self {
         Self {
             body,
             content_type,
             etag: OnceLock::new(),
         }
+    }
+
+    #[cfg(test)]
+    pub(super) fn body(&self) -> &'static str {
+        self.body
     }
 
     fn etag(&self) -> &str {
@@ -50,10 +57,10 @@ static OPENAPI: Asset = Asset::new(
 );
 
 /// Only this origin's script, style, pictures (fetched with the API key and shown from `blob:`
-/// URLs) and API; nothing inline, no framing.
+/// URLs), API and manifest, and the camera's own stream; nothing inline, no framing.
 const CONTENT_SECURITY_POLICY: &str = "default-src 'none'; script-src 'self'; style-src 'self'; \
-     img-src 'self' data: blob:; connect-src 'self'; base-uri 'none'; form-action 'self'; \
-     frame-ancestors 'none'";
+     img-src 'self' data: blob:; media-src 'self' blob: mediastream:; connect-src 'self'; \
+     manifest-src 'self'; base-uri 'none'; form-action 'self'; frame-ancestors 'none'";
 
 /// The dashboard's routes, for [`super::api::endpoints`].
 pub fn endpoints<S: Clone + Send + Sync + 'static>() -> Vec<Endpoint<S>> {
@@ -85,7 +92,7 @@ pub fn api_description<S: Clone + Send + Sync + 'static>() -> Endpoint<S> {
     }
 }
 
-fn serve(asset: &'static Asset, request: &HeaderMap) -> Response {
+pub(super) fn serve(asset: &'static Asset, request: &HeaderMap) -> Response {
     let etag = asset.etag();
     let mut response = if if_none_match(request, etag) {
         StatusCode::NOT_MODIFIED.into_response()
@@ -106,6 +113,11 @@ fn serve(asset: &'static Asset, request: &HeaderMap) -> Response {
     headers.insert(
         header::CONTENT_SECURITY_POLICY,
         HeaderValue::from_static(CONTENT_SECURITY_POLICY),
+    );
+    // The capture page films; nothing here records sound.
+    headers.insert(
+        "permissions-policy",
+        HeaderValue::from_static("camera=(self), microphone=()"),
     );
     response
 }

@@ -8,7 +8,8 @@
 //! - [`store`]: SQLite (migrations in `migrations/`); [`files`]: the data directory.
 //! - [`metrics`]: Prometheus text exposition.
 //! - [`pictures`]: the overlay and plot drawn for each succeeded job, and their routes.
-//! - [`dashboard`]: the web page at `/` (assets compiled in).
+//! - [`dashboard`]: the web page at `/` (assets compiled in); [`capture`]: the phone capture
+//!   page at `/capture`.
 //!
 //! Durability: an upload is written to `tmp/`, fsynced, moved into `jobs/{id}/`, and only then
 //! is the job row committed and `202 Accepted` sent. At start-up, jobs left `running` go back
@@ -16,6 +17,7 @@
 
 pub mod access;
 pub mod api;
+pub mod capture;
 pub mod capture_profile;
 pub mod config;
 pub mod dashboard;
