@@ -159,7 +159,24 @@ async fn each_key_sees_only_its_own_jobs_an_admin_sees_all_and_a_revoked_key_is_
     let wrong = client_with("spk_0000");
     let response = wrong.get(server.url("/v1/jobs")).send().await.unwrap();
     assert_eq!(status_of(response).await, (401, "invalid_api_key".into()));
-    for path in ["/healthz", "/readyz", "/", "/openapi.yaml"] {
+    // Another site's page posting without a key (a visitor's browser) is refused outright.
+    let bytes = std::fs::read(&first).unwrap();
+    let form = reqwest::multipart::Form::new().part(
+        "video",
+        reqwest::multipart::Part::bytes(bytes).file_name("a.mp4"),
+    );
+    let forged = anonymous
+        .post(server.url("/v1/jobs"))
+        .header("Origin", "https://evil.example")
+        .multipart(form)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(
+        status_of(forged).await,
+        (403, "cross_origin_refused".into())
+    );
+    for path in ["/healthz", "/readyz", "/", "/openapi.yaml", "/capture"] {
         let response = anonymous.get(server.url(path)).send().await.unwrap();
         assert_eq!(response.status(), 200, "{path}");
     }

@@ -270,6 +270,8 @@ async function applyProfile(hints) {
   } catch (error) {
     lines.push(`No camera advice: ${error.message}`);
   }
+  // More light lets auto-exposure choose a shorter exposure, so less blur: offer the torch.
+  $("torch").hidden = !capabilities.torch;
   const now = track.getSettings();
   $("settings").textContent = `Camera: ${now.width || "?"}×${now.height || "?"} at ${now.frameRate ? now.frameRate.toFixed(0) : "?"} fps; each recording lasts ${recordSeconds(state.profile).toFixed(1)} s.`;
   $("not-applied").replaceChildren(...lines.map((text) => {
@@ -277,6 +279,17 @@ async function applyProfile(hints) {
     item.textContent = text;
     return item;
   }));
+}
+
+async function toggleTorch() {
+  const on = $("torch").getAttribute("aria-pressed") !== "true";
+  try {
+    await state.track.applyConstraints({ advanced: [{ torch: on }] });
+    $("torch").setAttribute("aria-pressed", String(on));
+    $("torch").textContent = on ? "Turn the light off" : "Turn the light on";
+  } catch (error) {
+    notice(`The light could not be switched: ${error.message}`);
+  }
 }
 
 function record() {
@@ -409,6 +422,7 @@ async function picture(img, path) {
 document.addEventListener("DOMContentLoaded", () => {
   $("hints").addEventListener("submit", startCamera);
   $("record").addEventListener("click", record);
+  $("torch").addEventListener("click", toggleTorch);
   $("retry").addEventListener("click", upload);
   $("again").addEventListener("click", () => { show("camera"); });
   if (!apiKey()) {
