@@ -373,6 +373,19 @@ paths:
         '304':
           description: Unchanged since the ETag in `If-None-Match`.
 
+  /dashboard/api-key.js:
+    get:
+      operationId: dashboardApiKeyScript
+      security: []
+      summary: 'The browser-side API key helpers the dashboard and the capture page share.'
+      responses:
+        '200':
+          description: The file (with an ETag; `If-None-Match` gets 304).
+          content:
+            text/javascript:
+              schema: {type: string}
+        '304':
+          description: Unchanged.
   /capture:
     get:
       operationId: capturePage

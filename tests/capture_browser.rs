@@ -12,7 +12,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
-use browser_support::{Browser, Driver, artifacts_dir, with_browser};
+use browser_support::{Browser, Driver, artifacts_dir, driver_client, with_browser};
 use serde_json::json;
 use service_support::TestServer;
 use spinrate::service::Components;
@@ -56,10 +56,7 @@ async fn phone_screenshot(browser: &Browser, name: &str) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_clip_filmed_with_a_fake_camera_on_the_capture_page_is_measured_within_one_percent() {
-    let http = reqwest::Client::builder()
-        .timeout(Duration::from_secs(120))
-        .build()
-        .unwrap();
+    let http = driver_client();
     let driver = Driver::start(&http).await;
     let server = TestServer::start(|c| c.workers = 1, Components::standard()).await;
     let files = tempfile::tempdir().unwrap();

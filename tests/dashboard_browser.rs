@@ -10,7 +10,7 @@ mod service_support;
 
 use std::time::{Duration, Instant};
 
-use browser_support::{Driver, artifacts_dir, with_browser};
+use browser_support::{Driver, artifacts_dir, driver_client, with_browser};
 use serde_json::json;
 use service_support::{TestServer, clip, metrics};
 use spinrate::render::{PLOT_WIDTH, overlay_size};
@@ -20,13 +20,17 @@ use spinrate::service::job::timestamp_now;
 use spinrate::service::store::{KeyLimits, NewKey, Store};
 
 const JOB_LIMIT: Duration = Duration::from_secs(180);
+/// The job view's final status, once it has one.
+const FINISHED_STATUS: &str = "(() => { const s = document.getElementById('job-status'); \
+     return s && ['succeeded', 'failed', 'canceled'].includes(s.textContent) && s.textContent; })()";
+/// Both pictures' widths once both have loaded (a broken image has naturalWidth 0).
+const PICTURE_WIDTHS: &str = "(() => { const o = document.getElementById('overlay-img'), \
+     p = document.getElementById('plot-img'); return o && p && o.complete && p.complete \
+     && o.naturalWidth > 0 && p.naturalWidth > 0 && [o.naturalWidth, p.naturalWidth]; })()";
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_clip_uploaded_through_the_dashboard_is_measured_and_shown() {
-    let http = reqwest::Client::builder()
-        .timeout(Duration::from_secs(120))
-        .build()
-        .unwrap();
+    let http = driver_client();
     let driver = Driver::start(&http).await;
     let server = TestServer::start(|c| c.workers = 1, Components::standard()).await;
     // Ingest only, so a job stays queued long enough to be canceled from the page.
@@ -133,9 +137,7 @@ async fn a_clip_uploaded_through_the_dashboard_is_measured_and_shown() {
         let status = browser
             .wait_for(
                 "the job to finish",
-                "(() => { const s = document.getElementById('job-status'); \
-                 return s && ['succeeded', 'failed', 'canceled'].includes(s.textContent) \
-                 && s.textContent; })()",
+                FINISHED_STATUS,
                 JOB_LIMIT,
             )
             .await;
@@ -153,10 +155,7 @@ async fn a_clip_uploaded_through_the_dashboard_is_measured_and_shown() {
         let widths = browser
             .wait_for(
                 "the pictures to load",
-                "(() => { const o = document.getElementById('overlay-img'), \
-                 p = document.getElementById('plot-img'); \
-                 return o && p && o.complete && p.complete && o.naturalWidth > 0 \
-                 && p.naturalWidth > 0 && [o.naturalWidth, p.naturalWidth]; })()",
+                PICTURE_WIDTHS,
                 Duration::from_secs(20),
             )
             .await;
@@ -300,9 +299,7 @@ async fn a_clip_uploaded_through_the_dashboard_is_measured_and_shown() {
         let status = browser
             .wait_for(
                 "the keyed job to finish",
-                "(() => { const s = document.getElementById('job-status'); \
-                 return s && ['succeeded', 'failed', 'canceled'].includes(s.textContent) \
-                 && s.textContent; })()",
+                FINISHED_STATUS,
                 JOB_LIMIT,
             )
             .await;
@@ -310,10 +307,7 @@ async fn a_clip_uploaded_through_the_dashboard_is_measured_and_shown() {
         browser
             .wait_for(
                 "the keyed pictures to load",
-                "(() => { const o = document.getElementById('overlay-img'), \
-                 p = document.getElementById('plot-img'); \
-                 return o && p && o.complete && p.complete && o.naturalWidth > 0 \
-                 && p.naturalWidth > 0; })()",
+                PICTURE_WIDTHS,
                 Duration::from_secs(20),
             )
             .await;

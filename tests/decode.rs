@@ -581,26 +581,36 @@ fn other_codecs_and_containers_decode() {
         args.push(path.to_str().unwrap());
         run_ffmpeg(&args);
         let clip = decode_all(&path);
-        assert_eq!(clip.frames.len(), 30, "{name}");
-        let names = (
-            clip.reading.info.codec.as_str(),
-            clip.reading.info.container.as_str(),
-        );
-        assert_eq!(names, (codec, container), "{name}");
-        // Matroska stores milliseconds.
-        for (index, frame) in clip.frames.iter().enumerate() {
-            let error = (frame.t_s - index as f64 / 30.0).abs();
-            assert!(error < 1.5e-3, "{name} frame {index}: {} s", frame.t_s);
-        }
-        let fps = clip.reading.info.measured_fps;
-        assert!((fps - 30.0).abs() < 0.5, "{name}: {fps} fps");
-        assert_eq!(clip.reading.info.dropped_frames, 0, "{name}");
-        let difference = mean_abs_gray_diff(&clip, &reference);
-        assert!(
-            difference < 4.0,
-            "{name}: grey differs from the source by {difference}"
-        );
+        assert_decodes_like(&clip, &reference, name, (codec, container));
     }
+}
+
+/// A re-encoding of the 30-frame, 30 fps source: every frame, timed from zero (Matroska stores
+/// milliseconds), none dropped, the codec and container named, the picture as the source's.
+fn assert_decodes_like(
+    clip: &DecodedClip,
+    reference: &DecodedClip,
+    name: &str,
+    (codec, container): (&str, &str),
+) {
+    assert_eq!(clip.frames.len(), 30, "{name}");
+    let names = (
+        clip.reading.info.codec.as_str(),
+        clip.reading.info.container.as_str(),
+    );
+    assert_eq!(names, (codec, container), "{name}");
+    for (index, frame) in clip.frames.iter().enumerate() {
+        let error = (frame.t_s - index as f64 / 30.0).abs();
+        assert!(error < 1.5e-3, "{name} frame {index}: {} s", frame.t_s);
+    }
+    let fps = clip.reading.info.measured_fps;
+    assert!((fps - 30.0).abs() < 0.5, "{name}: {fps} fps");
+    assert_eq!(clip.reading.info.dropped_frames, 0, "{name}");
+    let difference = mean_abs_gray_diff(clip, reference);
+    assert!(
+        difference < 4.0,
+        "{name}: grey differs from the source by {difference}"
+    );
 }
 
 fn mean_abs_gray_diff(a: &DecodedClip, b: &DecodedClip) -> f64 {
@@ -920,22 +930,6 @@ fn what_browsers_record_decodes_with_every_frame_timed_from_zero() {
         args.push(path.to_str().unwrap());
         run_ffmpeg(&args);
         let clip = decode_all(&path);
-        assert_eq!(clip.frames.len(), 30, "{name}");
-        let names = (
-            clip.reading.info.codec.as_str(),
-            clip.reading.info.container.as_str(),
-        );
-        assert_eq!(names, (codec, container), "{name}");
-        for (index, frame) in clip.frames.iter().enumerate() {
-            let error = (frame.t_s - index as f64 / 30.0).abs();
-            assert!(error < 1.5e-3, "{name} frame {index}: {} s", frame.t_s);
-        }
-        let fps = clip.reading.info.measured_fps;
-        assert!((fps - 30.0).abs() < 0.5, "{name}: {fps} fps");
-        let difference = mean_abs_gray_diff(&clip, &reference);
-        assert!(
-            difference < 4.0,
-            "{name}: grey differs from the source by {difference}"
-        );
+        assert_decodes_like(&clip, &reference, name, (codec, container));
     }
 }

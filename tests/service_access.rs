@@ -68,6 +68,26 @@ async fn keyed_server(
     (server, tokens)
 }
 
+/// An upload as another site's page would make it from a visitor's browser.
+async fn upload_from_another_site(
+    client: &reqwest::Client,
+    server: &TestServer,
+    clip: &Path,
+) -> reqwest::Response {
+    let bytes = std::fs::read(clip).unwrap();
+    let form = reqwest::multipart::Form::new().part(
+        "video",
+        reqwest::multipart::Part::bytes(bytes).file_name("a.mp4"),
+    );
+    client
+        .post(server.url("/v1/jobs"))
+        .header("Origin", "https://evil.example")
+        .multipart(form)
+        .send()
+        .await
+        .unwrap()
+}
+
 async fn status_of(response: reqwest::Response) -> (u16, String) {
     let status = response.status().as_u16();
     let body: serde_json::Value = response.json().await.unwrap_or_default();
@@ -160,18 +180,7 @@ async fn each_key_sees_only_its_own_jobs_an_admin_sees_all_and_a_revoked_key_is_
     let response = wrong.get(server.url("/v1/jobs")).send().await.unwrap();
     assert_eq!(status_of(response).await, (401, "invalid_api_key".into()));
     // Another site's page posting without a key (a visitor's browser) is refused outright.
-    let bytes = std::fs::read(&first).unwrap();
-    let form = reqwest::multipart::Form::new().part(
-        "video",
-        reqwest::multipart::Part::bytes(bytes).file_name("a.mp4"),
-    );
-    let forged = anonymous
-        .post(server.url("/v1/jobs"))
-        .header("Origin", "https://evil.example")
-        .multipart(form)
-        .send()
-        .await
-        .unwrap();
+    let forged = upload_from_another_site(&anonymous, &server, &first).await;
     assert_eq!(
         status_of(forged).await,
         (403, "cross_origin_refused".into())
@@ -244,19 +253,7 @@ async fn state_changing_requests_from_another_sites_page_are_refused() {
     let clip = clip(clips.path(), "a.mp4", 60.0, 30);
     let id = submit(&server.client, base, &clip).await;
 
-    let bytes = std::fs::read(&clip).unwrap();
-    let form = reqwest::multipart::Form::new().part(
-        "video",
-        reqwest::multipart::Part::bytes(bytes).file_name("a.mp4"),
-    );
-    let foreign = server
-        .client
-        .post(server.url("/v1/jobs"))
-        .header("Origin", "https://evil.example")
-        .multipart(form)
-        .send()
-        .await
-        .unwrap();
+    let foreign = upload_from_another_site(&server.client, &server, &clip).await;
     assert_eq!(
         status_of(foreign).await,
         (403, "cross_origin_refused".into())

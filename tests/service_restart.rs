@@ -14,6 +14,14 @@ use service_support::*;
 use spinrate::service::job::timestamp_now;
 
 const FINISH_LIMIT: Duration = Duration::from_secs(180);
+/// `spinrate serve` open on a free loopback port; the data directory follows.
+const SERVE_ARGS: [&str; 5] = [
+    "serve",
+    "--no-auth",
+    "--listen",
+    "127.0.0.1:0",
+    "--data-dir",
+];
 
 struct ServerProcess {
     child: Child,
@@ -29,13 +37,7 @@ impl ServerProcess {
             .open(data_dir.with_extension("log"))
             .unwrap();
         let mut child = Command::new(env!("CARGO_BIN_EXE_spinrate"))
-            .args([
-                "serve",
-                "--no-auth",
-                "--listen",
-                "127.0.0.1:0",
-                "--data-dir",
-            ])
+            .args(SERVE_ARGS)
             .arg(data_dir)
             .args(extra)
             .stdin(Stdio::null())
@@ -231,13 +233,7 @@ async fn a_second_server_on_the_same_folder_exits_at_once_and_changes_nothing() 
     wait_running(&client, &server.base, &running, FINISH_LIMIT).await;
 
     let second = Command::new(env!("CARGO_BIN_EXE_spinrate"))
-        .args([
-            "serve",
-            "--no-auth",
-            "--listen",
-            "127.0.0.1:0",
-            "--data-dir",
-        ])
+        .args(SERVE_ARGS)
         .arg(&data_dir)
         .stdin(Stdio::null())
         .output()
@@ -264,16 +260,9 @@ async fn a_full_log_destination_drops_lines_and_the_service_keeps_working() {
         .open("/dev/full")
         .expect("/dev/full");
     let mut child = Command::new(env!("CARGO_BIN_EXE_spinrate"))
-        .args([
-            "serve",
-            "--no-auth",
-            "--listen",
-            "127.0.0.1:0",
-            "--workers",
-            "1",
-        ])
-        .arg("--data-dir")
+        .args(SERVE_ARGS)
         .arg(&data_dir)
+        .args(["--workers", "1"])
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(dev_full)

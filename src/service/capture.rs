@@ -120,6 +120,7 @@ mod tests {
             assert!(!asset.body().contains("http://") && !asset.body().contains("https://"));
         }
         let routes = endpoints::<()>();
+        assert!(PAGE.body().contains("/dashboard/api-key.js"));
         for route in routes.iter().map(|e| e.path).filter(|p| *p != "/capture") {
             assert!(
                 PAGE.body().contains(route) || MANIFEST.body().contains(route),

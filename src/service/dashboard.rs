@@ -50,6 +50,11 @@ static SCRIPT: Asset = Asset::new(
     "text/javascript; charset=utf-8",
 );
 static STYLE: Asset = Asset::new(include_str!("dashboard/app.css"), "text/css; charset=utf-8");
+/// The browser's API key, for this page and the capture page.
+static API_KEY_SCRIPT: Asset = Asset::new(
+    include_str!("dashboard/api-key.js"),
+    "text/javascript; charset=utf-8",
+);
 /// The API's description, for clients and people (a 404 points here).
 static OPENAPI: Asset = Asset::new(
     include_str!("../../openapi.yaml"),
@@ -79,6 +84,11 @@ pub fn endpoints<S: Clone + Send + Sync + 'static>() -> Vec<Endpoint<S>> {
             method: Method::GET,
             path: "/dashboard/app.css",
             handler: get(|headers: HeaderMap| async move { serve(&STYLE, &headers) }),
+        },
+        Endpoint {
+            method: Method::GET,
+            path: "/dashboard/api-key.js",
+            handler: get(|headers: HeaderMap| async move { serve(&API_KEY_SCRIPT, &headers) }),
         },
     ]
 }
@@ -128,7 +138,7 @@ mod tests {
 
     #[test]
     fn the_page_links_only_embedded_assets_and_no_other_origin() {
-        for asset in [&PAGE, &SCRIPT, &STYLE] {
+        for asset in [&PAGE, &SCRIPT, &STYLE, &API_KEY_SCRIPT] {
             assert!(!asset.body.contains("http://") && !asset.body.contains("https://"));
         }
         let routes = endpoints::<()>();

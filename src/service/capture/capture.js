@@ -4,7 +4,6 @@
 // not apply.
 "use strict";
 
-const KEY_STORAGE = "spinrate.apiKey"; // shared with the dashboard (same origin)
 const POLL_MS = 1000;
 const DEFAULT_RECORD_S = 4;
 const MAX_RECORD_S = 15;
@@ -157,14 +156,8 @@ function readHints() {
 
 // ------------------------------------------------------------------ talking to the service
 
-function apiKey() {
-  try { return localStorage.getItem(KEY_STORAGE) || ""; } catch (_) { return ""; }
-}
-
-function withKey(headers = {}) {
-  const key = apiKey();
-  return key ? { ...headers, Authorization: `Bearer ${key}` } : headers;
-}
+// apiKey(), withKey() and storeApiKey() come from /dashboard/api-key.js, shared with the
+// dashboard.
 
 async function api(path, options = {}) {
   const response = await fetch(path, { ...options, headers: withKey(options.headers) });
@@ -201,7 +194,7 @@ async function startCamera(event) {
   let hints;
   try { hints = readHints(); } catch (error) { notice(error.message); return; }
   const key = $("api-key").value.trim();
-  if (key) { try { localStorage.setItem(KEY_STORAGE, key); } catch (_) { /* this page only */ } }
+  if (key) storeApiKey(key);
   if (!window.isSecureContext || !navigator.mediaDevices || !navigator.mediaDevices.getUserMedia) {
     notice("The camera needs a secure page: open this over HTTPS (or on localhost).");
     return;

@@ -9,9 +9,6 @@ const LIST_PAGE = 20;
 const ACTIVE_POLL_MS = 1500;
 const IDLE_POLL_MS = 8000;
 const JOB_POLL_MS = 1000;
-// The API key lives in this browser's storage and travels in a header, never a cookie, so
-// another site's page cannot make this browser use it.
-const KEY_STORAGE = "spinrate.apiKey";
 
 const FLAG_TEXT = {
   too_few_reliable_points: "few reliable points",
@@ -156,14 +153,7 @@ function badge(status, progress) {
 
 // ------------------------------------------------------------------ API key
 
-function apiKey() {
-  try { return localStorage.getItem(KEY_STORAGE) || ""; } catch (_) { return ""; }
-}
-
-function withKey(headers = {}) {
-  const key = apiKey();
-  return key ? { ...headers, Authorization: `Bearer ${key}` } : headers;
-}
+// apiKey(), withKey(), storeApiKey() and forgetApiKey() come from /dashboard/api-key.js.
 
 /** fetch() with the API key; a 401 asks for a (new) key. */
 async function api(path, options = {}) {
@@ -186,7 +176,7 @@ function signIn(event) {
   event.preventDefault();
   const key = $("api-key").value.trim();
   if (!key) return;
-  try { localStorage.setItem(KEY_STORAGE, key); } catch (_) { /* private mode: this page only */ }
+  storeApiKey(key);
   $("api-key").value = "";
   $("key-form").hidden = true;
   $("sign-out").hidden = false;
@@ -197,7 +187,7 @@ function signIn(event) {
 }
 
 function signOut() {
-  try { localStorage.removeItem(KEY_STORAGE); } catch (_) { /* nothing stored */ }
+  forgetApiKey();
   $("sign-out").hidden = true;
   state.jobs = [];
   state.older = [];
