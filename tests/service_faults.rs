@@ -29,6 +29,18 @@ async fn readiness(server: &TestServer) -> (u16, serde_json::Value, Duration) {
     (status, response.json().await.unwrap(), started.elapsed())
 }
 
+/// While the fault lasts: an upload gets 503 `code` with Retry-After, and `/readyz` answers
+/// 503 within a second with `code` under `check`.
+async fn expect_fault(server: &TestServer, clip: &Path, code: &str, check: &str) {
+    let refused = upload(&server.client, &server.base, clip, None).await;
+    assert!(refused.headers().contains_key("retry-after"));
+    assert_eq!(expect_error(refused, 503).await["code"], code);
+    let (status, body, took) = readiness(server).await;
+    assert_eq!(status, 503, "{body}");
+    assert_eq!(body["checks"][check], code, "{body}");
+    assert!(took < Duration::from_secs(1), "/readyz took {took:?}");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_locked_database_gets_503_database_busy_and_the_running_job_finishes_after_release() {
     let server =
@@ -52,13 +64,7 @@ async fn a_locked_database_gets_503_database_busy_and_the_running_job_finishes_a
     });
     is_locked.recv().unwrap();
 
-    let refused = upload(&server.client, base, &clip, None).await;
-    assert!(refused.headers().contains_key("retry-after"));
-    assert_eq!(expect_error(refused, 503).await["code"], "database_busy");
-    let (status, body, took) = readiness(&server).await;
-    assert_eq!(status, 503, "{body}");
-    assert_eq!(body["checks"]["database"], "database_busy", "{body}");
-    assert!(took < Duration::from_secs(1), "/readyz took {took:?}");
+    expect_fault(&server, &clip, "database_busy", "database").await;
     // Long enough for the job's measurement to end and its final write to fail at least once.
     tokio::time::sleep(Duration::from_secs(4)).await;
     assert_eq!(
@@ -155,13 +161,7 @@ async fn a_full_disk_refuses_uploads_and_every_accepted_job_finishes_once_space_
     wait_running(&server.client, base, &running, FINISH_LIMIT).await;
 
     let filler = disk.fill();
-    let refused = upload(&server.client, base, &clip, None).await;
-    assert!(refused.headers().contains_key("retry-after"));
-    assert_eq!(expect_error(refused, 503).await["code"], "storage_full");
-    let (status, body, took) = readiness(&server).await;
-    assert_eq!(status, 503, "{body}");
-    assert_eq!(body["checks"]["storage"], "storage_full", "{body}");
-    assert!(took < Duration::from_secs(1), "/readyz took {took:?}");
+    expect_fault(&server, &clip, "storage_full", "storage").await;
     // The running job's result cannot be stored, and the next job is not started.
     tokio::time::sleep(Duration::from_secs(4)).await;
     assert_eq!(

@@ -31,6 +31,14 @@ fn upload_request(video: &[u8], extra_headers: &str) -> (String, Vec<u8>) {
     (head, body)
 }
 
+/// A one-second clip (kept in the returned folder) and its bytes.
+fn small_clip() -> (tempfile::TempDir, std::path::PathBuf, Vec<u8>) {
+    let clips = tempfile::tempdir().unwrap();
+    let clip = clip(clips.path(), "a.mp4", 60.0, 30);
+    let video = std::fs::read(&clip).unwrap();
+    (clips, clip, video)
+}
+
 fn address(server: &TestServer) -> String {
     server.base.trim_start_matches("http://").to_owned()
 }
@@ -73,9 +81,7 @@ async fn slow_headers_idle_connections_and_stalled_bodies_are_cut_off_while_othe
     )
     .await;
     let addr = address(&server);
-    let clips = tempfile::tempdir().unwrap();
-    let clip = clip(clips.path(), "a.mp4", 60.0, 30);
-    let video = std::fs::read(&clip).unwrap();
+    let (_clips, clip, video) = small_clip();
 
     // Connected, says nothing.
     let mut idle = TcpStream::connect(&addr).await.unwrap();
@@ -144,9 +150,7 @@ async fn uploads_beyond_the_slots_or_the_queue_are_refused_before_their_body_is_
     )
     .await;
     let addr = address(&server);
-    let clips = tempfile::tempdir().unwrap();
-    let clip = clip(clips.path(), "a.mp4", 60.0, 30);
-    let video = std::fs::read(&clip).unwrap();
+    let (_clips, clip, video) = small_clip();
     let (head, body) = upload_request(&video, "");
 
     // Two uploads in progress hold both slots.

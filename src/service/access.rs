@@ -92,21 +92,22 @@ impl<S: Send + Sync> FromRequestParts<S> for Caller {
 pub fn new_token() -> Result<String, getrandom::Error> {
     let mut bytes = [0u8; 32];
     getrandom::fill(&mut bytes)?;
-    let mut token = String::from("spk_");
-    for byte in bytes {
-        let _ = write!(token, "{byte:02x}");
-    }
-    Ok(token)
+    Ok(format!("spk_{}", hex(&bytes)))
 }
 
 /// What is stored of a token. A plain hash is enough: the token has 256 random bits, so
 /// there is nothing to guess from its hash (a password would need a slow one).
 pub fn token_sha256(token: &str) -> String {
-    let digest = Sha256::digest(token.as_bytes());
-    digest.iter().fold(String::with_capacity(64), |mut hex, b| {
-        let _ = write!(hex, "{b:02x}");
-        hex
-    })
+    hex(&Sha256::digest(token.as_bytes()))
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes
+        .iter()
+        .fold(String::with_capacity(2 * bytes.len()), |mut text, b| {
+            let _ = write!(text, "{b:02x}");
+            text
+        })
 }
 
 /// The access layer around every route (see the module docs).

@@ -17,7 +17,7 @@ use axum::routing::{get, post};
 use axum::{Json, Router};
 use futures_util::StreamExt;
 use serde_json::{Value, json};
-use tokio::sync::Semaphore;
+use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 use tower_http::compression::CompressionLayer;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
 use tower_http::timeout::RequestBodyTimeoutLayer;
@@ -33,7 +33,7 @@ use super::http::{
 };
 use super::job::{JobRecord, JobStatus, timestamp_now};
 use super::metrics::{Gauges, Metrics};
-use super::queue::JobQueue;
+use super::queue::{JobQueue, Reservation};
 use super::server::Connections;
 use super::store::{ApiKey, CancelOutcome, NewJob, Store};
 use super::upload::{self, Upload};
@@ -110,6 +110,16 @@ impl AppState {
         Ok(job.filter(|job| caller.may_see(job)))
     }
 
+    /// Refuses, as unknown, a job `caller` may not see. Callers who see every job need no
+    /// look-up: the route's own query finds an unknown id.
+    async fn check_visible(&self, caller: &Caller, id: Uuid) -> Result<(), ApiError> {
+        if caller.list_filter().is_none() {
+            return Ok(());
+        }
+        self.job(caller, id).await?.ok_or(ApiError::JobNotFound)?;
+        Ok(())
+    }
+
     /// The active key with this token hash.
     pub(super) async fn active_key(
         &self,
@@ -151,6 +161,7 @@ pub fn endpoints(config: &Config) -> Vec<Endpoint<AppState>> {
     list.extend(super::pictures::endpoints());
     list.extend(super::dashboard::endpoints());
     list.extend(super::capture::endpoints());
+    list.extend(super::capture_profile::endpoints());
     list.push(super::dashboard::api_description());
     list
 }
@@ -160,7 +171,6 @@ pub fn route_list() -> Vec<(Method, &'static str)> {
     endpoints(&Config::new(".", "127.0.0.1:0"))
         .into_iter()
         .map(|e| (e.method, e.path))
-        .chain(super::capture_profile::route_list())
         .collect()
 }
 
@@ -171,7 +181,6 @@ pub fn app(state: AppState) -> Router {
     for endpoint in endpoints(state.config()) {
         router = router.route(endpoint.path, endpoint.handler);
     }
-    router = router.merge(super::capture_profile::router());
     let body_idle = state.config().http.body_idle_timeout;
     router
         .fallback(route_not_found)
@@ -262,11 +271,11 @@ async fn limit_time(State(state): State<AppState>, request: Request, next: Next)
     match tokio::time::timeout(limit, next.run(request)).await {
         Ok(response) => response,
         Err(_) => {
-            state
-                .inner
-                .metrics
-                .record_rejection(ApiError::RequestTimeout(limit).code());
-            ApiError::RequestTimeout(limit).into_response()
+            let error = ApiError::RequestTimeout(limit);
+            if is_upload {
+                state.inner.metrics.record_rejection(error.code());
+            }
+            error.into_response()
         }
     }
 }
@@ -299,35 +308,15 @@ async fn receive_job(
     let shared = &state.inner;
     let max_video = shared.config.max_upload_bytes;
     let (parts, body) = request.into_parts();
-    if !shared.accepting.load(Ordering::SeqCst) {
-        return Err(refused(&parts.headers, body, max_video, ApiError::ShuttingDown).await);
-    }
-    let key = match idempotency_key(&parts.headers) {
-        Ok(key) => key.map(|key| caller.scoped_idempotency_key(&key)),
+    let Admission {
+        key,
+        _upload_slot,
+        reservation,
+    } = match admit(state, caller, &parts.headers).await {
+        Ok(admission) => admission,
+        // A declared size over the limit is not read at all.
+        Err(error @ ApiError::UploadTooLarge { .. }) => return Err(error),
         Err(error) => return Err(refused(&parts.headers, body, max_video, error).await),
-    };
-    if let Caller::Key(api_key) = caller
-        && let Err(error) = check_key_limits(state, api_key).await
-    {
-        return Err(refused(&parts.headers, body, max_video, error).await);
-    }
-    let declared_length = parts
-        .headers
-        .get(header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.parse::<u64>().ok());
-    if declared_length.is_some_and(|length| length > upload::body_limit(max_video)) {
-        return Err(ApiError::UploadTooLarge { limit: max_video });
-    }
-    if storage_short(&shared.data, declared_length.unwrap_or(0)) {
-        return Err(refused(&parts.headers, body, max_video, ApiError::StorageFull).await);
-    }
-    // Both held before the body is read, so uploads beyond them never reach the disk.
-    let Ok(_upload_slot) = Arc::clone(&shared.upload_permits).try_acquire_owned() else {
-        return Err(refused(&parts.headers, body, max_video, ApiError::TooManyUploads).await);
-    };
-    let Some(reservation) = shared.queue.try_reserve() else {
-        return Err(refused(&parts.headers, body, max_video, queue_full(state)).await);
     };
     let multipart = Multipart::from_request(Request::from_parts(parts, body), state)
         .await
@@ -411,6 +400,55 @@ async fn receive_job(
         response.headers_mut().insert(header::LOCATION, location);
     }
     Ok(response)
+}
+
+/// What an upload holds once admitted, before its body is read.
+struct Admission {
+    /// The Idempotency-Key, scoped to the caller's API key.
+    key: Option<String>,
+    _upload_slot: OwnedSemaphorePermit,
+    reservation: Reservation,
+}
+
+/// The checks made on an upload's headers alone, so an upload refused by them never reaches
+/// the disk: the service accepting, the Idempotency-Key, the caller's own limits, the
+/// declared size, free space, then an upload slot and a queue slot.
+async fn admit(
+    state: &AppState,
+    caller: &Caller,
+    headers: &HeaderMap,
+) -> Result<Admission, ApiError> {
+    let shared = &state.inner;
+    if !shared.accepting.load(Ordering::SeqCst) {
+        return Err(ApiError::ShuttingDown);
+    }
+    let key = idempotency_key(headers)?.map(|key| caller.scoped_idempotency_key(&key));
+    if let Caller::Key(api_key) = caller {
+        check_key_limits(state, api_key).await?;
+    }
+    let max_video = shared.config.max_upload_bytes;
+    let declared_length = headers
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<u64>().ok());
+    if declared_length.is_some_and(|length| length > upload::body_limit(max_video)) {
+        return Err(ApiError::UploadTooLarge { limit: max_video });
+    }
+    if shared.data.lacks_room_for(declared_length.unwrap_or(0)) {
+        return Err(ApiError::StorageFull);
+    }
+    let upload_slot = Arc::clone(&shared.upload_permits)
+        .try_acquire_owned()
+        .map_err(|_| ApiError::TooManyUploads)?;
+    let reservation = shared
+        .queue
+        .try_reserve()
+        .ok_or_else(|| queue_full(state))?;
+    Ok(Admission {
+        key,
+        _upload_slot: upload_slot,
+        reservation,
+    })
 }
 
 /// A key's own limits, checked before its upload's body is read: uploads in the last minute
@@ -513,12 +551,6 @@ fn queue_full(state: &AppState) -> ApiError {
         Duration::from_secs_f64(seconds.clamp(1.0, 120.0).ceil())
     };
     ApiError::QueueFull { retry_after }
-}
-
-/// Too little disk for this upload while keeping the reserve accepted jobs need.
-fn storage_short(data: &DataDir, upload_bytes: u64) -> bool {
-    data.free_bytes()
-        .is_ok_and(|free| free < upload_bytes.saturating_add(super::files::STORAGE_RESERVE))
 }
 
 /// A refusal before the body is read. A client that sent `Expect: 100-continue` is waiting
@@ -667,7 +699,7 @@ async fn cancel_job(
 ) -> Result<Response, ApiError> {
     let id = parse_job_id(&id)?;
     // Whose job it is never changes, so checking first leaves no gap.
-    state.job(&caller, id).await?.ok_or(ApiError::JobNotFound)?;
+    state.check_visible(&caller, id).await?;
     let store = Arc::clone(&state.inner.store);
     let outcome = blocking(move || store.cancel(id, &timestamp_now())).await??;
     match outcome {
@@ -694,7 +726,7 @@ async fn job_diagnostics(
     Path(id): Path<String>,
 ) -> Result<Response, ApiError> {
     let id = parse_job_id(&id)?;
-    state.job(&caller, id).await?.ok_or(ApiError::JobNotFound)?;
+    state.check_visible(&caller, id).await?;
     let store = Arc::clone(&state.inner.store);
     let (status, diagnostics) = blocking(move || store.diagnostics(id))
         .await??

@@ -7,13 +7,13 @@ use std::f64::consts::TAU;
 use std::io::Cursor;
 use std::sync::OnceLock;
 
-use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
-use axum::response::{IntoResponse, Response};
+use axum::http::{HeaderMap, Method};
+use axum::response::Response;
 use axum::routing::get;
 use image::{ImageFormat, Rgba, RgbaImage};
 
-use super::dashboard::{Asset, serve};
-use super::http::{Endpoint, if_none_match, set_etag};
+use super::dashboard::{Asset, content_etag, serve, serve_static};
+use super::http::Endpoint;
 
 static PAGE: Asset = Asset::new(
     include_str!("capture/index.html"),
@@ -61,25 +61,15 @@ pub fn endpoints<S: Clone + Send + Sync + 'static>() -> Vec<Endpoint<S>> {
 
 /// The app icon at `size`² pixels, drawn once per size: a disc with three blades.
 fn icon(size: u32, request: &HeaderMap) -> Response {
-    static SMALL: OnceLock<Vec<u8>> = OnceLock::new();
-    static LARGE: OnceLock<Vec<u8>> = OnceLock::new();
+    static SMALL: OnceLock<(Vec<u8>, String)> = OnceLock::new();
+    static LARGE: OnceLock<(Vec<u8>, String)> = OnceLock::new();
     let cell = if size <= 192 { &SMALL } else { &LARGE };
-    let png = cell.get_or_init(|| draw_icon(size));
-    let etag = format!("\"icon-{size}-{}\"", png.len());
-    let mut response = if if_none_match(request, &etag) {
-        StatusCode::NOT_MODIFIED.into_response()
-    } else {
-        (
-            [(header::CONTENT_TYPE, HeaderValue::from_static("image/png"))],
-            png.clone(),
-        )
-            .into_response()
-    };
-    set_etag(response.headers_mut(), &etag);
-    response
-        .headers_mut()
-        .insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
-    response
+    let (png, etag) = cell.get_or_init(|| {
+        let png = draw_icon(size);
+        let etag = content_etag(&png);
+        (png, etag)
+    });
+    serve_static(png, "image/png", etag, request)
 }
 
 fn draw_icon(size: u32) -> Vec<u8> {

@@ -14,19 +14,25 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::post;
 
 use super::error::ApiError;
-use super::http::serde_error_field;
+use super::http::{Endpoint, serde_error_field};
 use crate::guidance::profile::{CaptureRequest, GuidanceError, recommend};
 
 pub const CAPTURE_PROFILE_PATH: &str = "/v1/capture-profile";
 
-/// The route, for merging into the service's router.
-pub fn router<S: Clone + Send + Sync + 'static>() -> Router<S> {
-    Router::new().route(CAPTURE_PROFILE_PATH, post(capture_profile))
+/// The route, for [`super::api::endpoints`].
+pub fn endpoints<S: Clone + Send + Sync + 'static>() -> Vec<Endpoint<S>> {
+    vec![Endpoint::new(
+        Method::POST,
+        CAPTURE_PROFILE_PATH,
+        post(capture_profile),
+    )]
 }
 
-/// The `(method, path)` of every route [`router`] serves, for the OpenAPI consistency check.
-pub fn route_list() -> Vec<(Method, &'static str)> {
-    vec![(Method::POST, CAPTURE_PROFILE_PATH)]
+/// The route alone (it needs no state), for embedding and tests.
+pub fn router<S: Clone + Send + Sync + 'static>() -> Router<S> {
+    endpoints()
+        .into_iter()
+        .fold(Router::new(), |router, e| router.route(e.path, e.handler))
 }
 
 fn is_json(headers: &HeaderMap) -> bool {

@@ -33,12 +33,15 @@ impl Asset {
     }
 
     fn etag(&self) -> &str {
-        self.etag.get_or_init(|| {
-            let mut hasher = DefaultHasher::new();
-            self.body.hash(&mut hasher);
-            format!("\"{:016x}\"", hasher.finish())
-        })
+        self.etag.get_or_init(|| content_etag(self.body.as_bytes()))
     }
+}
+
+/// The ETag of a file compiled in (or drawn once): a hash of its bytes.
+pub(super) fn content_etag(bytes: &[u8]) -> String {
+    let mut hasher = DefaultHasher::new();
+    bytes.hash(&mut hasher);
+    format!("\"{:016x}\"", hasher.finish())
 }
 
 static PAGE: Asset = Asset::new(
@@ -103,16 +106,28 @@ pub fn api_description<S: Clone + Send + Sync + 'static>() -> Endpoint<S> {
 }
 
 pub(super) fn serve(asset: &'static Asset, request: &HeaderMap) -> Response {
-    let etag = asset.etag();
+    serve_static(
+        asset.body.as_bytes(),
+        asset.content_type,
+        asset.etag(),
+        request,
+    )
+}
+
+/// A file that never changes while the binary runs: 304 to its ETag, revalidated on every
+/// load, with the pages' security headers.
+pub(super) fn serve_static(
+    body: &'static [u8],
+    content_type: &'static str,
+    etag: &str,
+    request: &HeaderMap,
+) -> Response {
     let mut response = if if_none_match(request, etag) {
         StatusCode::NOT_MODIFIED.into_response()
     } else {
         (
-            [(
-                header::CONTENT_TYPE,
-                HeaderValue::from_static(asset.content_type),
-            )],
-            asset.body,
+            [(header::CONTENT_TYPE, HeaderValue::from_static(content_type))],
+            body,
         )
             .into_response()
     };

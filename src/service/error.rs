@@ -75,9 +75,9 @@ pub enum ApiError {
     /// Every upload slot is taken by uploads being received.
     TooManyUploads,
     /// The client paused sending the body for longer than allowed.
-    BodyTimeout(std::time::Duration),
+    BodyTimeout(Duration),
     /// The whole request took longer than allowed.
-    RequestTimeout(std::time::Duration),
+    RequestTimeout(Duration),
     /// `POST /v1/capture-profile` without a JSON content type.
     NotJsonContent,
     BodyTooLarge(String),
@@ -340,6 +340,34 @@ impl From<MetadataError> for ApiError {
     }
 }
 
+impl ApiError {
+    /// When a retry is likely to be accepted, for the refusals that pass.
+    fn retry_after(&self) -> Option<Duration> {
+        match self {
+            Self::QueueFull { retry_after }
+            | Self::UploadRateExceeded { retry_after }
+            | Self::TooManyJobsInFlight { retry_after, .. } => Some(*retry_after),
+            Self::ShuttingDown => Some(Duration::from_secs(5)),
+            // A slot frees as soon as one upload ends: uploads take seconds.
+            Self::DatabaseBusy | Self::TooManyUploads => Some(Duration::from_secs(2)),
+            Self::StorageFull => Some(Duration::from_secs(60)),
+            _ => None,
+        }
+    }
+
+    /// The rest of the request body is not read: the connection cannot be reused.
+    fn closes_connection(&self) -> bool {
+        matches!(
+            self,
+            Self::TooManyUploads
+                | Self::UploadTooLarge { .. }
+                | Self::MetadataTooLarge { .. }
+                | Self::BodyTimeout(_)
+                | Self::RequestTimeout(_)
+        )
+    }
+}
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let status = self.status();
@@ -359,38 +387,15 @@ impl IntoResponse for ApiError {
         }
         let mut response = (status, Json(json!({ "error": error }))).into_response();
         let headers = response.headers_mut();
-        match &self {
-            Self::MissingApiKey | Self::InvalidApiKey => {
-                headers.insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
-            }
-            Self::QueueFull { retry_after }
-            | Self::UploadRateExceeded { retry_after }
-            | Self::TooManyJobsInFlight { retry_after, .. } => {
-                let seconds = (retry_after.as_secs_f64().ceil() as u64).max(1);
-                headers.insert(header::RETRY_AFTER, HeaderValue::from(seconds));
-            }
-            Self::ShuttingDown => {
-                headers.insert(header::RETRY_AFTER, HeaderValue::from(5u64));
-            }
-            Self::DatabaseBusy => {
-                headers.insert(header::RETRY_AFTER, HeaderValue::from(2u64));
-            }
-            Self::StorageFull => {
-                headers.insert(header::RETRY_AFTER, HeaderValue::from(60u64));
-            }
-            // A slot frees as soon as one upload ends: uploads take seconds.
-            Self::TooManyUploads => {
-                headers.insert(header::RETRY_AFTER, HeaderValue::from(2u64));
-                headers.insert(header::CONNECTION, HeaderValue::from_static("close"));
-            }
-            // The rest of the body is not read: the connection cannot be reused.
-            Self::UploadTooLarge { .. }
-            | Self::MetadataTooLarge { .. }
-            | Self::BodyTimeout(_)
-            | Self::RequestTimeout(_) => {
-                headers.insert(header::CONNECTION, HeaderValue::from_static("close"));
-            }
-            _ => {}
+        if matches!(self, Self::MissingApiKey | Self::InvalidApiKey) {
+            headers.insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+        }
+        if let Some(retry_after) = self.retry_after() {
+            let seconds = (retry_after.as_secs_f64().ceil() as u64).max(1);
+            headers.insert(header::RETRY_AFTER, HeaderValue::from(seconds));
+        }
+        if self.closes_connection() {
+            headers.insert(header::CONNECTION, HeaderValue::from_static("close"));
         }
         response
     }

@@ -24,7 +24,7 @@ pub struct DataDir {
 }
 
 /// Free space kept for the database, results and pictures of jobs already accepted.
-pub const STORAGE_RESERVE: u64 = 64 << 20;
+const STORAGE_RESERVE: u64 = 64 << 20;
 
 /// Why a data directory could not be opened.
 #[derive(Debug, thiserror::Error)]
@@ -69,7 +69,13 @@ impl DataDir {
     /// Whether the disk is too full to take uploads or store results: then uploads get 503
     /// `storage_full`, `/readyz` says not ready and workers wait before starting a job.
     pub fn storage_low(&self) -> bool {
-        self.free_bytes().is_ok_and(|free| free < STORAGE_RESERVE)
+        self.lacks_room_for(0)
+    }
+
+    /// Whether `bytes` more would leave less than the reserve accepted jobs need.
+    pub fn lacks_room_for(&self, bytes: u64) -> bool {
+        self.free_bytes()
+            .is_ok_and(|free| free < bytes.saturating_add(STORAGE_RESERVE))
     }
 
     pub fn database(&self) -> PathBuf {

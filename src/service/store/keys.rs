@@ -128,18 +128,20 @@ impl Store {
 
 fn read_key(row: &Row<'_>) -> rusqlite::Result<Result<ApiKey, StoreError>> {
     let id: String = row.get(0)?;
-    let key = ApiKey {
-        id: Uuid::nil(),
-        name: row.get(1)?,
-        admin: row.get(2)?,
-        limits: KeyLimits {
-            uploads_per_minute: row.get(3)?,
-            max_jobs_in_flight: row.get(4)?,
-        },
-        created_at: row.get(5)?,
-        revoked_at: row.get(6)?,
+    let (name, admin, created_at, revoked_at) =
+        (row.get(1)?, row.get(2)?, row.get(5)?, row.get(6)?);
+    let limits = KeyLimits {
+        uploads_per_minute: row.get(3)?,
+        max_jobs_in_flight: row.get(4)?,
     };
-    Ok(parse_id(&id).map(|id| ApiKey { id, ..key }))
+    Ok(parse_id(&id).map(|id| ApiKey {
+        id,
+        name,
+        admin,
+        limits,
+        created_at,
+        revoked_at,
+    }))
 }
 
 #[cfg(test)]
