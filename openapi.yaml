@@ -20,7 +20,9 @@ info:
     **Limits.** Per key: uploads per minute and jobs queued or running at once (429 +
     Retry-After). Per server: uploads received at once (`--max-concurrent-uploads`, 503
     `too_many_uploads`) and the queue (503 `queue_full`), both taken before the body is read
-    (a client sending `Expect: 100-continue` is answered without sending it); a header-read
+    (a client sending `Expect: 100-continue` is answered without sending it; the queue is the
+    one shared by every API process of a scaled-out service, and is checked again when the job
+    is stored, so a full queue can also refuse an upload after its body); a header-read
     deadline that also closes idle connections (`--header-timeout-secs`), a body idle timeout
     (`--body-idle-timeout-secs`, 408 `body_timeout`), whole-request deadlines
     (`--upload-timeout-secs`, `--request-timeout-secs`, 408 `request_timeout`) and a cap on
@@ -498,7 +500,7 @@ paths:
     get:
       security: []
       operationId: readyz
-      summary: The database takes writes, every worker is up and uploads are accepted
+      summary: The database takes writes, the blob store answers, every worker is up and uploads are accepted
       responses:
         '200':
           description: Ready.
@@ -513,8 +515,10 @@ paths:
       summary: Prometheus metrics (text exposition format 0.0.4)
       description: |
         `spinrate_http_requests_total{route,method,status}`,
-        `spinrate_http_request_duration_seconds{route}`, `spinrate_queue_depth`,
-        `spinrate_queue_capacity`, `spinrate_jobs_running`, `spinrate_workers_configured`,
+        `spinrate_http_request_duration_seconds{route}`, `spinrate_queue_depth` and
+        `spinrate_queue_oldest_age_seconds` (the shared queue, whichever process accepted the
+        jobs), `spinrate_jobs_running_total_processes` (every worker process),
+        `spinrate_queue_capacity`, `spinrate_jobs_running` (this process), `spinrate_workers_configured`,
         `spinrate_workers_alive`, `spinrate_job_duration_seconds`,
         `spinrate_jobs_finished_total{status}`, `spinrate_job_failures_total{code}`,
         `spinrate_uploads_rejected_total{code}`, `spinrate_http_connections_open`,
@@ -1219,6 +1223,10 @@ components:
             database:
               type: string
               description: '`ok`, or why it cannot take writes now (`database_busy`, `storage_full`, `internal_error`).'
+            blob_store:
+              type: string
+              enum: [ok, blob_store_unavailable]
+              description: 'Whether the store of clips and pictures (the data directory, or the S3 bucket of a scaled-out service) answers.'
             storage:
               type: string
               enum: [ok, storage_full]

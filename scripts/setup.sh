@@ -19,6 +19,11 @@ APT_PACKAGES=(
   chromium chromium-driver
   # --- onnx area
   python3-pip unzip
+  # --- scale-out tests: a throwaway PostgreSQL 15 cluster (server and psql; see
+  # scripts/test-backends.sh) and a venv for moto, the S3 stand-in. The Debian package also
+  # creates a cluster `main` on port 5432 (started where an init system runs); the tests do
+  # not use it and it does no harm (`pg_ctlcluster 15 main stop` stops it).
+  postgresql python3-venv
 )
 
 missing=()
@@ -38,5 +43,8 @@ fi
 
 # --- onnx area: ONNX Runtime shared library and the onnx Python package (optional tracker)
 bash scripts/setup-onnx.sh
+
+# --- scale-out tests: moto's S3 server in .venv-tools (scripts/test-backends.sh starts it)
+bash scripts/setup-test-backends.sh
 
 echo "setup: done"

@@ -17,7 +17,7 @@ use spinrate::render::{PLOT_WIDTH, overlay_size};
 use spinrate::service::Components;
 use spinrate::service::access::{AuthMode, new_token, token_sha256};
 use spinrate::service::job::timestamp_now;
-use spinrate::service::store::{KeyLimits, NewKey, Store};
+use spinrate::service::store::{KeyLimits, KeyStore, NewKey, SqliteStore};
 
 const JOB_LIMIT: Duration = Duration::from_secs(180);
 /// The job view's final status, once it has one.
@@ -42,7 +42,7 @@ async fn a_clip_uploaded_through_the_dashboard_is_measured_and_shown() {
             c.auth = AuthMode::Keys;
             c.workers = 1;
             std::fs::create_dir_all(&c.data_dir).unwrap();
-            let store = Store::open(&c.data_dir.join("spinrate.db")).unwrap();
+            let store = SqliteStore::open(&c.data_dir.join("spinrate.db")).unwrap();
             let key = NewKey {
                 name: "browser".into(),
                 token_sha256: token_sha256(&token),

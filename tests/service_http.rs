@@ -259,7 +259,10 @@ async fn every_bad_input_gets_a_clear_error_and_nothing_is_stored() {
         list_jobs(client, base, "").await["jobs"],
         serde_json::json!([])
     );
-    assert_eq!(server.stored_files(), Vec::<std::path::PathBuf>::new());
+    assert_eq!(
+        server.stored_files().await,
+        Vec::<std::path::PathBuf>::new()
+    );
     // And a good clip is still accepted.
     let accepted = upload_bytes(client, base, good, "good.mp4", Some(r#"{"fps": 30}"#), None).await;
     assert_eq!(accepted.status(), 202);
@@ -301,7 +304,10 @@ async fn a_clip_over_the_job_memory_budget_is_refused_and_nothing_is_stored() {
         list_jobs(client, base, "").await["jobs"],
         serde_json::json!([])
     );
-    assert_eq!(server.stored_files(), Vec::<std::path::PathBuf>::new());
+    assert_eq!(
+        server.stored_files().await,
+        Vec::<std::path::PathBuf>::new()
+    );
     let metrics = metrics(client, base).await;
     assert!(
         metrics.contains("spinrate_uploads_rejected_total{code=\"clip_too_demanding\"} 1"),

@@ -75,7 +75,8 @@ async fn a_badly_filmed_upload_carries_its_warnings_through_the_job_and_a_restar
 
     // A new process on the same data directory reads them back from the database.
     server.service.take().expect("running").shutdown().await;
-    let config = Config::new(server.data_dir.path(), "127.0.0.1:0");
+    let mut config = Config::new(server.data_dir.path(), "127.0.0.1:0");
+    config.backend = server.backend.clone();
     let restarted = spinrate::service::start(config, Components::standard())
         .await
         .expect("service restarts");

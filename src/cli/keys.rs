@@ -1,4 +1,5 @@
-//! `spinrate keys create|list|revoke`: the service's API keys, in its data directory's database.
+//! `spinrate keys create|list|revoke`: the service's API keys, in its data directory's database
+//! or the shared PostgreSQL database (`--database-url`).
 //!
 //! Works while the service runs (SQLite takes the two writers; the folder lock is the
 //! server's and is not needed here), and before its first start: creating the first key is
@@ -8,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use crate::service::access::{new_token, token_sha256};
 use crate::service::job::timestamp_now;
-use crate::service::store::{ApiKey, KeyLimits, NewKey, Store};
+use crate::service::store::{ApiKey, JobStore, KeyLimits, NewKey, PostgresStore, SqliteStore};
 
 #[derive(Debug, clap::Args)]
 pub struct KeysArgs {
@@ -20,6 +21,9 @@ pub struct KeysArgs {
         global = true
     )]
     pub data_dir: PathBuf,
+    /// The shared PostgreSQL database of a scaled-out service, instead of the data directory.
+    #[arg(long, env = "SPINRATE_DATABASE_URL", global = true)]
+    pub database_url: Option<String>,
     #[command(subcommand)]
     pub action: KeysAction,
 }
@@ -48,7 +52,7 @@ pub enum KeysAction {
 }
 
 pub fn run(args: KeysArgs) -> i32 {
-    match execute(&args.data_dir, args.action) {
+    match execute(&args.data_dir, args.database_url.as_deref(), args.action) {
         Ok(()) => 0,
         Err(message) => {
             eprintln!("spinrate keys: {message}");
@@ -57,10 +61,20 @@ pub fn run(args: KeysArgs) -> i32 {
     }
 }
 
-fn execute(data_dir: &Path, action: KeysAction) -> Result<(), String> {
+fn open_store(data_dir: &Path, database_url: Option<&str>) -> Result<Box<dyn JobStore>, String> {
+    if let Some(url) = database_url {
+        return Ok(Box::new(
+            PostgresStore::open(url).map_err(|e| e.to_string())?,
+        ));
+    }
     std::fs::create_dir_all(data_dir)
         .map_err(|e| format!("data directory {}: {e}", data_dir.display()))?;
-    let store = Store::open(&data_dir.join("spinrate.db")).map_err(|e| e.to_string())?;
+    let store = SqliteStore::open(&data_dir.join("spinrate.db")).map_err(|e| e.to_string())?;
+    Ok(Box::new(store))
+}
+
+fn execute(data_dir: &Path, database_url: Option<&str>, action: KeysAction) -> Result<(), String> {
+    let store = open_store(data_dir, database_url)?;
     match action {
         KeysAction::Create {
             name,

@@ -1,4 +1,4 @@
-//! The command line: `spinrate estimate`, `eval`, `bench`, `serve`, `keys`, `loadtest`, `synth`.
+//! The command line: `spinrate estimate`, `eval`, `bench`, `serve`, `worker`, `keys`, `loadtest`, `synth`.
 
 use clap::{Parser, Subcommand};
 
@@ -35,6 +35,9 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Run the HTTP service.
     Serve(crate::service::ServeArgs),
+    /// Run measurement workers only, taking jobs from a shared store (--database-url,
+    /// --blob-store) that `serve --workers 0` processes fill; takes the same flags as serve.
+    Worker(crate::service::ServeArgs),
     /// Create, list and revoke the service's API keys.
     Keys(keys::KeysArgs),
     /// Fire a bounded burst of uploads and polls at a running service on this machine.
@@ -60,6 +63,7 @@ pub fn main() -> i32 {
             bench::run(args)
         }
         Command::Serve(args) => crate::service::run(args),
+        Command::Worker(args) => crate::service::run_worker(args),
         Command::Keys(args) => keys::run(args),
         Command::Loadtest(args) => loadtest::run(args),
         Command::Synth(args) => synth::run(args),

@@ -25,6 +25,8 @@ use tower_http::trace::TraceLayer;
 use uuid::Uuid;
 
 use super::access::{self, Caller, UploadRates};
+use super::backends::{Backend, Backends};
+use super::blobs::BlobStore;
 use super::config::{self, Config};
 use super::error::ApiError;
 use super::files::{DataDir, clip_file_name};
@@ -35,7 +37,7 @@ use super::job::{JobRecord, JobStatus, timestamp_now};
 use super::metrics::{Gauges, Metrics};
 use super::queue::{JobQueue, Reservation};
 use super::server::Connections;
-use super::store::{ApiKey, CancelOutcome, NewJob, Store};
+use super::store::{ApiKey, CancelOutcome, Inserted, JobStore, NewJob};
 use super::upload::{self, Upload};
 use super::worker::WorkerBoard;
 use crate::engine::memory::measurement_memory;
@@ -51,7 +53,8 @@ pub struct AppState {
 struct Shared {
     config: Config,
     data: DataDir,
-    store: Arc<Store>,
+    store: Arc<dyn JobStore>,
+    blobs: Arc<dyn BlobStore>,
     queue: Arc<JobQueue>,
     board: Arc<WorkerBoard>,
     metrics: Arc<Metrics>,
@@ -68,7 +71,7 @@ impl AppState {
     pub(super) fn new(
         config: Config,
         data: DataDir,
-        store: Arc<Store>,
+        backends: Backends,
         queue: Arc<JobQueue>,
         board: Arc<WorkerBoard>,
         metrics: Arc<Metrics>,
@@ -80,7 +83,8 @@ impl AppState {
             inner: Arc::new(Shared {
                 config,
                 data,
-                store,
+                store: backends.store,
+                blobs: backends.blobs,
                 queue,
                 board,
                 metrics,
@@ -97,9 +101,9 @@ impl AppState {
         &self.inner.config
     }
 
-    /// The data directory (per-job artifacts live in `data_dir().job_dir(id)`).
-    pub fn data_dir(&self) -> &DataDir {
-        &self.inner.data
+    /// Where the jobs' clips and pictures are stored.
+    pub fn blobs(&self) -> Arc<dyn BlobStore> {
+        Arc::clone(&self.inner.blobs)
     }
 
     /// Looks a job up as `caller` may see it: another key's job is as absent as an unknown
@@ -357,38 +361,22 @@ async fn receive_job(
         warnings: serde_json::to_value(&warnings)
             .map_err(|e| ApiError::Internal(format!("serialising warnings: {e}")))?,
     };
-    let data = shared.data.clone();
-    let store = Arc::clone(&shared.store);
-    let temp = upload.clip;
-    let stored = blocking(move || {
-        if let Err(error) = data.persist_clip(temp.path(), id, &clip_file) {
-            data.discard_job(id);
-            return Err(ApiError::from_io("storing the clip", &error));
+    let stored = store_job(state, upload.clip, new_job).await?;
+    let job = match stored {
+        Inserted::Stored(job) => job,
+        Inserted::QueueFull => return Err(queue_full(state)),
+        Inserted::KeyTaken => {
+            // A concurrent request with the same key stored its job first.
+            drop(reservation);
+            let key = key.expect("only keyed inserts conflict");
+            let existing = find_by_key(state, &key).await?.ok_or_else(|| {
+                ApiError::Internal("an idempotency key conflict without a job".into())
+            })?;
+            return replay(&existing, &upload.fingerprint);
         }
-        temp.release();
-        match store.insert(&new_job) {
-            Ok(Some(job)) => Ok(Some(job)),
-            Ok(None) => {
-                data.discard_job(id);
-                Ok(None)
-            }
-            Err(error) => {
-                data.discard_job(id);
-                Err(ApiError::from(error))
-            }
-        }
-    })
-    .await??;
-    let Some(job) = stored else {
-        // A concurrent request with the same key stored its job first.
-        drop(reservation);
-        let key = key.expect("only keyed inserts conflict");
-        let existing = find_by_key(state, &key).await?.ok_or_else(|| {
-            ApiError::Internal("an idempotency key conflict without a job".into())
-        })?;
-        return replay(&existing, &upload.fingerprint);
     };
-    reservation.commit(id);
+    drop(reservation);
+    shared.queue.notify_stored();
     tracing::info!(
         job_id = %id,
         bytes = upload.bytes,
@@ -400,6 +388,33 @@ async fn receive_job(
         response.headers_mut().insert(header::LOCATION, location);
     }
     Ok(response)
+}
+
+/// Stores the received clip, then the job row (only a stored clip is ever acknowledged); the
+/// clip is removed again when no job was stored.
+async fn store_job(
+    state: &AppState,
+    clip: super::files::TempFile,
+    job: NewJob,
+) -> Result<Inserted, ApiError> {
+    let shared = &state.inner;
+    let (store, blobs) = (Arc::clone(&shared.store), Arc::clone(&shared.blobs));
+    let capacity = shared.config.queue_capacity;
+    blocking(move || {
+        let id = job.id;
+        if let Err(error) = blobs.put_clip(id, &job.clip_file, clip.path()) {
+            return Err(ApiError::from_io("storing the clip", &error));
+        }
+        clip.release();
+        let inserted = store.insert(&job, capacity);
+        if !matches!(inserted, Ok(Inserted::Stored(_)))
+            && let Err(error) = blobs.remove_job(id)
+        {
+            tracing::warn!(job_id = %id, %error, "could not remove an unstored job's clip");
+        }
+        Ok(inserted?)
+    })
+    .await?
 }
 
 /// What an upload holds once admitted, before its body is read.
@@ -440,9 +455,11 @@ async fn admit(
     let upload_slot = Arc::clone(&shared.upload_permits)
         .try_acquire_owned()
         .map_err(|_| ApiError::TooManyUploads)?;
+    let store = Arc::clone(&shared.store);
+    let waiting = blocking(move || store.queue_stats()).await??.queued;
     let reservation = shared
         .queue
-        .try_reserve()
+        .try_reserve(waiting)
         .ok_or_else(|| queue_full(state))?;
     Ok(Admission {
         key,
@@ -543,9 +560,12 @@ fn check_memory(clip: &ClipInfo, budget: u64) -> Result<(), ApiError> {
 fn queue_full(state: &AppState) -> ApiError {
     let shared = &state.inner;
     let workers = shared.config.workers;
-    let retry_after = if workers == 0 {
+    let retry_after = if workers == 0 && shared.config.backend == Backend::Local {
         // Ingest-only: nothing drains the queue until workers are started.
         Duration::from_secs(60)
+    } else if workers == 0 {
+        // API-only: other processes' workers drain the queue at a pace this one cannot see.
+        Duration::from_secs(5)
     } else {
         let seconds = shared.metrics.time_to_free_slot(workers).as_secs_f64();
         Duration::from_secs_f64(seconds.clamp(1.0, 120.0).ceil())
@@ -704,7 +724,6 @@ async fn cancel_job(
     let outcome = blocking(move || store.cancel(id, &timestamp_now())).await??;
     match outcome {
         CancelOutcome::Canceled(job) => {
-            state.inner.queue.remove(id);
             tracing::info!(job_id = %id, "canceled while queued");
             Ok(job_response(StatusCode::OK, &job))
         }
@@ -751,22 +770,39 @@ async fn readyz(State(state): State<AppState>) -> Response {
     let shared = &state.inner;
     let store = Arc::clone(&shared.store);
     let write = blocking(move || store.check_writable(&timestamp_now()));
-    // Within a second whatever the database is doing: a locked one is reported, not waited on.
-    let database = match tokio::time::timeout(READINESS_LIMIT, write).await {
+    let blobs = Arc::clone(&shared.blobs);
+    let listing = blocking(move || blobs.check());
+    // Within a second whatever the stores are doing: a locked or unreachable one is reported,
+    // not waited on.
+    let (write, listing) = tokio::join!(
+        tokio::time::timeout(READINESS_LIMIT, write),
+        tokio::time::timeout(READINESS_LIMIT, listing)
+    );
+    let database = match write {
         Ok(Ok(Ok(()))) => Ok(()),
         Ok(Ok(Err(error))) => Err(ApiError::from(error).code().to_owned()),
         Ok(Err(error)) => Err(error.code().to_owned()),
         Err(_) => Err("database_busy".to_owned()),
     };
+    let blob_store = match listing {
+        Ok(Ok(Ok(()))) => Ok(()),
+        Ok(Ok(Err(error))) => {
+            tracing::warn!(%error, "the blob store does not answer");
+            Err("blob_store_unavailable")
+        }
+        Ok(Err(_)) | Err(_) => Err("blob_store_unavailable"),
+    };
     let storage_full = shared.data.storage_low();
     let configured = shared.config.workers;
     let alive = shared.board.alive();
     let accepting = shared.accepting.load(Ordering::SeqCst);
-    let ready = database.is_ok() && !storage_full && alive == configured && accepting;
+    let ready =
+        database.is_ok() && blob_store.is_ok() && !storage_full && alive == configured && accepting;
     let body = json!({
         "status": if ready { "ready" } else { "not_ready" },
         "checks": {
             "database": match &database { Ok(()) => "ok".to_owned(), Err(e) => e.clone() },
+            "blob_store": blob_store.err().unwrap_or("ok"),
             "storage": if storage_full { "storage_full" } else { "ok" },
             "workers": {"configured": configured, "alive": alive},
             "accepting_jobs": accepting,
@@ -783,11 +819,19 @@ async fn readyz(State(state): State<AppState>) -> Response {
 /// `/readyz` answers within this, whatever state the database is in.
 const READINESS_LIMIT: Duration = Duration::from_millis(800);
 
-async fn metrics(State(state): State<AppState>) -> Response {
+async fn metrics(State(state): State<AppState>) -> Result<Response, ApiError> {
     let shared = &state.inner;
+    let store = Arc::clone(&shared.store);
+    let queue = blocking(move || store.queue_stats()).await??;
     let text = shared.metrics.render(&Gauges {
-        queue_depth: shared.queue.depth(),
+        queue_depth: queue.queued,
         queue_capacity: shared.queue.capacity(),
+        jobs_running_anywhere: queue.running,
+        oldest_queued_age: queue
+            .oldest_queued_at
+            .as_deref()
+            .and_then(super::job::age_of)
+            .unwrap_or_default(),
         jobs_running: shared.board.running(),
         workers_configured: shared.config.workers,
         workers_alive: shared.board.alive(),
@@ -797,12 +841,12 @@ async fn metrics(State(state): State<AppState>) -> Response {
             - shared.upload_permits.available_permits(),
         log_lines_dropped: super::logging::dropped_lines(),
     });
-    (
+    Ok((
         [(
             header::CONTENT_TYPE,
             HeaderValue::from_static("text/plain; version=0.0.4; charset=utf-8"),
         )],
         text,
     )
-        .into_response()
+        .into_response())
 }

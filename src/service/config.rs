@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use super::access::AuthMode;
+use super::backends::{Backend, BackendArgs, Leases};
 use crate::engine::memory::measurement_memory;
 use crate::engine::onnx_flow::TrackerChoice;
 use crate::engine::{ClipInfo, DecodeLimits};
@@ -25,12 +26,18 @@ pub struct ServeArgs {
     #[arg(long, env = "SPINRATE_LISTEN", default_value = "127.0.0.1:8080")]
     pub listen: String,
 
-    /// Directory holding the SQLite database, uploaded clips and per-job artifacts.
+    /// Directory holding the SQLite database, uploaded clips and per-job artifacts; with
+    /// --database-url, only this process's scratch space (uploads being received, clips being
+    /// measured), which no other process may share.
     #[arg(long, env = "SPINRATE_DATA_DIR", default_value = "./data")]
     pub data_dir: PathBuf,
 
+    #[command(flatten)]
+    pub backend: BackendArgs,
+
     /// Measurement worker threads [default: number of CPU cores]. 0 accepts and stores jobs
-    /// without running them (ingest-only), e.g. while the machine is being serviced.
+    /// without running them: an API-only process in front of `spinrate worker` processes, or
+    /// ingest-only while the machine is being serviced.
     #[arg(long, env = "SPINRATE_WORKERS")]
     pub workers: Option<usize>,
 
@@ -243,6 +250,8 @@ pub struct Config {
     pub log_format: LogFormat,
     pub http: HttpLimits,
     pub auth: AuthMode,
+    pub backend: Backend,
+    pub leases: Leases,
 }
 
 impl Config {
@@ -267,7 +276,10 @@ impl Config {
         check_job_memory(args.max_job_memory)?;
         let max_clip = seconds(args.max_clip_seconds, "max-clip-seconds")?;
         let workers = args.workers.unwrap_or_else(default_workers);
+        let (backend, leases) = args.backend.parse()?;
         Ok(Self {
+            backend,
+            leases,
             data_dir: args.data_dir,
             workers,
             queue_capacity: args.queue_capacity,
@@ -306,6 +318,8 @@ impl Config {
             log_format: LogFormat::Text,
             http: HttpLimits::default(),
             auth: AuthMode::Open,
+            backend: Backend::Local,
+            leases: Leases::default(),
         }
     }
 }

@@ -4,17 +4,16 @@
 //! DATA/spinrate.lock      held (flock) by the one process serving this folder
 //! DATA/spinrate.db        SQLite (plus -wal, -shm)
 //! DATA/tmp/               uploads being received; emptied at start-up
-//! DATA/jobs/{id}/         one directory per job: the clip, and artifacts written later
+//! DATA/work/              working copies of clips from a shared blob store; emptied at start-up
+//! DATA/jobs/{id}/         one directory per job (the folder blob store): the clip, and the
+//!                         pictures drawn when it finishes
 //! ```
 
-use std::collections::HashSet;
 use std::fs::{self, File};
 use std::io::{self, Read as _, Seek as _, Write as _};
 use std::os::fd::AsRawFd as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-
-use uuid::Uuid;
 
 #[derive(Debug, Clone)]
 pub struct DataDir {
@@ -50,7 +49,7 @@ impl DataDir {
             _lock: Arc::new(lock),
         };
         fs::create_dir_all(dir.tmp())?;
-        fs::create_dir_all(dir.jobs())?;
+        fs::create_dir_all(dir.work())?;
         Ok(dir)
     }
 
@@ -86,63 +85,32 @@ impl DataDir {
         self.root.join("tmp")
     }
 
-    fn jobs(&self) -> PathBuf {
+    /// Where working copies of clips from a shared blob store are downloaded.
+    pub fn work(&self) -> PathBuf {
+        self.root.join("work")
+    }
+
+    /// The folder blob store's root.
+    pub fn jobs(&self) -> PathBuf {
         self.root.join("jobs")
     }
 
-    /// Where a job's clip and artifacts (overlay, plots) live.
-    pub fn job_dir(&self, id: Uuid) -> PathBuf {
-        self.jobs().join(id.to_string())
-    }
-
-    /// Start-up cleanup of what a stopped process left half-way: partial uploads, and job
-    /// directories whose upload was never acknowledged (no row refers to them). Returns how
-    /// many entries were removed.
-    pub fn remove_leftovers(&self, known_jobs: &HashSet<Uuid>) -> io::Result<usize> {
+    /// Start-up cleanup of what a stopped process left half-way: partial uploads and working
+    /// copies. Returns how many entries were removed.
+    pub fn remove_leftovers(&self) -> io::Result<usize> {
         let mut removed = 0;
-        for entry in fs::read_dir(self.tmp())? {
-            let path = entry?.path();
-            if path.is_dir() {
-                fs::remove_dir_all(&path)?;
-            } else {
-                fs::remove_file(&path)?;
-            }
-            removed += 1;
-        }
-        for entry in fs::read_dir(self.jobs())? {
-            let entry = entry?;
-            let name = entry.file_name();
-            let Some(id) = name.to_str().and_then(|n| Uuid::parse_str(n).ok()) else {
-                continue; // not ours: leave it alone
-            };
-            if !known_jobs.contains(&id) && entry.path().is_dir() {
-                fs::remove_dir_all(entry.path())?;
+        for folder in [self.tmp(), self.work()] {
+            for entry in fs::read_dir(folder)? {
+                let path = entry?.path();
+                if path.is_dir() {
+                    fs::remove_dir_all(&path)?;
+                } else {
+                    fs::remove_file(&path)?;
+                }
                 removed += 1;
             }
         }
         Ok(removed)
-    }
-
-    /// Moves a fully received upload into a new job directory and makes both durable
-    /// (file and directory entries flushed) so the job row can be committed after it.
-    pub fn persist_clip(&self, temp: &Path, id: Uuid, file_name: &str) -> io::Result<PathBuf> {
-        let dir = self.job_dir(id);
-        fs::create_dir(&dir)?;
-        let dest = dir.join(file_name);
-        fs::rename(temp, &dest)?;
-        sync_dir(&dir)?;
-        sync_dir(&self.jobs())?;
-        Ok(dest)
-    }
-
-    /// Removes a job directory whose row was never stored.
-    pub fn discard_job(&self, id: Uuid) {
-        let dir = self.job_dir(id);
-        if let Err(error) = fs::remove_dir_all(&dir)
-            && error.kind() != io::ErrorKind::NotFound
-        {
-            tracing::warn!(%error, dir = %dir.display(), "could not remove an unstored job's files");
-        }
     }
 }
 
@@ -171,10 +139,6 @@ fn lock_folder(path: &Path) -> Result<File, OpenError> {
     file.rewind()?;
     writeln!(file, "{}", std::process::id())?;
     Ok(file)
-}
-
-fn sync_dir(dir: &Path) -> io::Result<()> {
-    File::open(dir)?.sync_all()
 }
 
 /// A file being received in `tmp/`; removed when dropped unless handed on.
@@ -241,21 +205,16 @@ mod tests {
     }
 
     #[test]
-    fn leftovers_are_removed_and_known_jobs_kept() {
+    fn partial_uploads_and_working_copies_are_left_overs() {
         let root = tempfile::tempdir().unwrap();
         let data = DataDir::open(root.path()).unwrap();
         fs::write(data.tmp().join("partial.upload"), b"x").unwrap();
-        let kept = Uuid::now_v7();
-        let orphan = Uuid::now_v7();
-        let staged = data.tmp().join("staged");
-        fs::write(&staged, b"clip").unwrap();
-        data.persist_clip(&staged, kept, "clip.mp4").unwrap();
-        fs::create_dir(data.job_dir(orphan)).unwrap();
-        let removed = data.remove_leftovers(&HashSet::from([kept])).unwrap();
-        assert_eq!(removed, 1 + 1);
-        assert!(data.job_dir(kept).join("clip.mp4").exists());
-        assert!(!data.job_dir(orphan).exists());
+        fs::create_dir(data.work().join("job")).unwrap();
+        fs::create_dir_all(data.jobs().join("kept")).unwrap();
+        assert_eq!(data.remove_leftovers().unwrap(), 2);
         assert_eq!(fs::read_dir(data.tmp()).unwrap().count(), 0);
+        assert_eq!(fs::read_dir(data.work()).unwrap().count(), 0);
+        assert!(data.jobs().join("kept").exists());
     }
 
     #[test]

@@ -135,10 +135,24 @@ impl JobRecord {
 /// Now as stored and shown: RFC 3339 UTC with milliseconds, e.g. `2025-01-31T12:00:00.250Z`
 /// (fixed width, so text order is time order).
 pub fn timestamp_now() -> String {
+    timestamp_after(std::time::Duration::ZERO)
+}
+
+/// `delay` from now, in the format of [`timestamp_now`].
+pub fn timestamp_after(delay: std::time::Duration) -> String {
     let format = time::macros::format_description!(
         "[year]-[month]-[day]T[hour]:[minute]:[second].[subsecond digits:3]Z"
     );
-    time::OffsetDateTime::now_utc()
+    (time::OffsetDateTime::now_utc() + delay)
         .format(&format)
         .expect("a UTC time formats")
+}
+
+/// How long ago a time in the format of [`timestamp_now`] was; `None` for text that is not one.
+pub fn age_of(timestamp: &str) -> Option<std::time::Duration> {
+    let then =
+        time::OffsetDateTime::parse(timestamp, &time::format_description::well_known::Rfc3339)
+            .ok()?;
+    let age = time::OffsetDateTime::now_utc() - then;
+    Some(age.try_into().unwrap_or_default())
 }

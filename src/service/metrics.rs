@@ -78,9 +78,15 @@ struct Families {
 
 /// Instantaneous values read when `/metrics` is scraped.
 pub struct Gauges {
+    /// Jobs queued in the store, whichever process accepted them.
     pub queue_depth: usize,
     pub queue_capacity: usize,
+    /// Jobs this process measures now.
     pub jobs_running: usize,
+    /// Jobs any process measures now.
+    pub jobs_running_anywhere: usize,
+    /// How long the oldest queued job has waited.
+    pub oldest_queued_age: Duration,
     pub workers_configured: usize,
     pub workers_alive: usize,
     pub connections_open: usize,
@@ -186,11 +192,16 @@ impl Metrics {
                 &format!("route=\"{}\"", escape(route)),
             );
         }
-        let gauge_lines: [(&str, &str, usize); 8] = [
+        let gauge_lines: [(&str, &str, usize); 9] = [
             (
                 "spinrate_queue_depth",
-                "Jobs waiting for a worker.",
+                "Jobs waiting for a worker (the shared queue: every process's uploads).",
                 gauges.queue_depth,
+            ),
+            (
+                "spinrate_jobs_running_total_processes",
+                "Jobs being measured now by any worker process.",
+                gauges.jobs_running_anywhere,
             ),
             (
                 "spinrate_queue_capacity",
@@ -199,7 +210,7 @@ impl Metrics {
             ),
             (
                 "spinrate_jobs_running",
-                "Jobs being measured now.",
+                "Jobs being measured now by this process.",
                 gauges.jobs_running,
             ),
             (
@@ -232,6 +243,17 @@ impl Metrics {
             family(&mut out, name, "gauge", help);
             let _ = writeln!(out, "{name} {value}");
         }
+        family(
+            &mut out,
+            "spinrate_queue_oldest_age_seconds",
+            "gauge",
+            "How long the oldest queued job has waited for a worker (0 when none waits).",
+        );
+        let _ = writeln!(
+            out,
+            "spinrate_queue_oldest_age_seconds {:.3}",
+            gauges.oldest_queued_age.as_secs_f64()
+        );
         family(
             &mut out,
             "spinrate_log_lines_dropped_total",
@@ -357,6 +379,8 @@ mod tests {
             queue_depth: 3,
             queue_capacity: 8,
             jobs_running: 1,
+            jobs_running_anywhere: 4,
+            oldest_queued_age: Duration::from_millis(2500),
             workers_configured: 2,
             workers_alive: 2,
             connections_open: 5,
@@ -374,6 +398,8 @@ mod tests {
             "spinrate_http_request_duration_seconds_bucket{route=\"/v1/jobs/{id}\",le=\"+Inf\"} 2"
         ));
         assert!(text.contains("spinrate_queue_depth 3\n"));
+        assert!(text.contains("spinrate_jobs_running_total_processes 4\n"));
+        assert!(text.contains("spinrate_queue_oldest_age_seconds 2.500\n"));
         assert!(text.contains("spinrate_http_connections_open 5\n"));
         assert!(text.contains("spinrate_uploads_receiving 1\n"));
         assert!(text.contains("spinrate_log_lines_dropped_total 4\n"));

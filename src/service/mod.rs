@@ -4,19 +4,25 @@
 //!   the router from it).
 //! - [`upload`]: streaming multipart uploads to disk; [`metadata`]: validated upload metadata.
 //! - [`queue`] and [`worker`]: the bounded queue and the worker pool that runs the engine off
-//!   the async runtime, with per-job panic isolation, time limits and finish hooks.
-//! - [`store`]: SQLite (migrations in `migrations/`); [`files`]: the data directory.
+//!   the async runtime, with per-job panic isolation, time limits, leases and finish hooks.
+//! - [`store`]: the jobs, keys and the shared queue (SQLite, migrations in `migrations/`, or
+//!   PostgreSQL, `migrations/postgres/`); [`blobs`]: clips and pictures (the data directory,
+//!   or an S3-compatible store); [`backends`] picks the pair; [`files`]: the data directory.
 //! - [`metrics`]: Prometheus text exposition.
 //! - [`pictures`]: the overlay and plot drawn for each succeeded job, and their routes.
 //! - [`dashboard`]: the web page at `/` (assets compiled in); [`capture`]: the phone capture
 //!   page at `/capture`.
 //!
-//! Durability: an upload is written to `tmp/`, fsynced, moved into `jobs/{id}/`, and only then
-//! is the job row committed and `202 Accepted` sent. At start-up, jobs left `running` go back
-//! to `queued`, and every queued job runs.
+//! Durability: an upload is written to `tmp/`, fsynced, stored in the blob store, and only
+//! then is the job row committed and `202 Accepted` sent. With SQLite, jobs left `running` go
+//! back to `queued` at start-up; with a shared store, when their worker's lease lapses.
+//! `spinrate worker` ([`run_worker`]) runs the workers alone, for many processes sharing one
+//! PostgreSQL database and one object store.
 
 pub mod access;
 pub mod api;
+pub mod backends;
+pub mod blobs;
 pub mod capture;
 pub mod capture_profile;
 pub mod config;
@@ -47,10 +53,11 @@ pub use worker::{FinishedJob, JobHook, JobOutcome};
 use crate::engine::Engine;
 use crate::engine::onnx_flow::build_tracker;
 use crate::engine::track::Tracker;
+use backends::{BackendError, Backends};
 use files::DataDir;
 use metrics::Metrics;
 use queue::JobQueue;
-use store::Store;
+use store::Abandoned;
 use worker::{WorkerBoard, WorkerContext, WorkerPool};
 
 /// What the service is made of besides its configuration.
@@ -92,17 +99,19 @@ pub enum StartError {
     },
     #[error(transparent)]
     Store(#[from] store::StoreError),
+    #[error(transparent)]
+    Backend(#[from] BackendError),
     #[error("cannot listen on {addr}: {source}")]
     Listen {
         addr: String,
         source: std::io::Error,
     },
     #[error(
-        "no API key exists in {dir}: create one with `spinrate keys create --name NAME --admin \
-         --data-dir {dir}` (the token is printed once), or serve on a loopback address with \
-         --no-auth"
+        "no API key exists in {store}: create one with `spinrate keys create --name NAME \
+         --admin` and this server's --data-dir or --database-url (the token is printed once), \
+         or serve on a loopback address with --no-auth"
     )]
-    NoApiKey { dir: String },
+    NoApiKey { store: String },
     #[error("cannot start worker threads: {0}")]
     Workers(std::io::Error),
 }
@@ -122,62 +131,25 @@ const HTTP_DRAIN: Duration = Duration::from_secs(10);
 /// Opens the data directory and database, recovers interrupted jobs, starts the workers and
 /// starts serving. Must be called inside a Tokio runtime.
 pub async fn start(config: Config, components: Components) -> Result<RunningService, StartError> {
-    let root = config.data_dir.clone();
-    let auth = config.auth;
-    let max_attempts = i64::from(config.max_attempts);
-    let startup = tokio::task::spawn_blocking(move || -> Result<_, StartError> {
-        let data_dir_error = |source: files::OpenError| StartError::DataDir {
-            dir: root.display().to_string(),
-            source,
-        };
-        let data = DataDir::open(&root).map_err(data_dir_error)?;
-        let store = Store::open(&data.database())?;
-        if auth == access::AuthMode::Keys && store.active_key_count()? == 0 {
+    let opened = open_backends(&config).await?;
+    if config.auth == access::AuthMode::Keys {
+        let store = Arc::clone(&opened.backends.store);
+        let keys = tokio::task::spawn_blocking(move || store.active_key_count())
+            .await
+            .expect("counting keys does not panic")?;
+        if keys == 0 {
             return Err(StartError::NoApiKey {
-                dir: root.display().to_string(),
+                store: opened.backends.store.describe(),
             });
         }
-        let recovery = store.recover(&job::timestamp_now(), max_attempts)?;
-        let removed = data
-            .remove_leftovers(&store.job_ids()?)
-            .map_err(|error| data_dir_error(error.into()))?;
-        tracing::info!(
-            queued = recovery.queued.len(),
-            requeued_interrupted = recovery.requeued,
-            canceled_interrupted = recovery.canceled,
-            failed_retries_exhausted = recovery.exhausted,
-            removed_leftovers = removed,
-            "database ready"
-        );
-        Ok((data, store, recovery))
-    })
-    .await
-    .expect("start-up does not panic")?;
-    let (data, store, recovery) = startup;
-    let store = Arc::new(store);
-
-    let queue = JobQueue::new(config.queue_capacity);
-    for id in recovery.queued {
-        queue.push_recovered(id);
     }
+    let Opened { data, backends } = opened;
+    let queue = JobQueue::new(config.queue_capacity);
     let board = Arc::new(WorkerBoard::default());
     let metrics = Arc::new(Metrics::default());
-    let mut hooks: Vec<Arc<dyn JobHook>> = vec![Arc::clone(&metrics) as Arc<dyn JobHook>];
-    hooks.extend(components.hooks);
-    let pool = WorkerPool::start(
-        WorkerContext {
-            store: Arc::clone(&store),
-            queue: Arc::clone(&queue),
-            board: Arc::clone(&board),
-            engine: components.engine,
-            hooks,
-            data: data.clone(),
-            limits: config.limits,
-            job_timeout: config.job_timeout,
-        },
-        config.workers,
-    )
-    .map_err(StartError::Workers)?;
+    let pool = start_workers(
+        &config, components, &backends, &data, &queue, &board, &metrics,
+    )?;
 
     let listener = match tokio::net::TcpListener::bind(&config.listen).await {
         Ok(listener) => listener,
@@ -206,7 +178,7 @@ pub async fn start(config: Config, components: Components) -> Result<RunningServ
     let state = AppState::new(
         config,
         data,
-        store,
+        backends,
         queue,
         board,
         metrics,
@@ -228,6 +200,90 @@ pub async fn start(config: Config, components: Components) -> Result<RunningServ
         stop_server,
         server,
     })
+}
+
+/// The process's data directory and stores, opened and cleaned up.
+struct Opened {
+    data: DataDir,
+    backends: Backends,
+}
+
+/// Takes the data directory's lock, opens the stores and takes back what a stopped process
+/// left: with SQLite (this process alone) every running job and every clip without a job;
+/// with a shared store, only this process's scratch files (leases cover the rest).
+async fn open_backends(config: &Config) -> Result<Opened, StartError> {
+    let root = config.data_dir.clone();
+    let backend = config.backend.clone();
+    let max_attempts = i64::from(config.max_attempts);
+    tokio::task::spawn_blocking(move || -> Result<_, StartError> {
+        let data_dir_error = |source: files::OpenError| StartError::DataDir {
+            dir: root.display().to_string(),
+            source,
+        };
+        let data = DataDir::open(&root).map_err(data_dir_error)?;
+        let backends = Backends::open(&backend, &data)?;
+        let removed = data
+            .remove_leftovers()
+            .map_err(|error| data_dir_error(error.into()))?;
+        let mut recovery = store::Recovery::default();
+        let mut orphans = 0;
+        if backends.exclusive {
+            recovery = backends.store.requeue_abandoned(
+                Abandoned::AllRunning,
+                &job::timestamp_now(),
+                max_attempts,
+            )?;
+            orphans = blobs::remove_orphans(
+                backends.blobs.as_ref(),
+                &backends.store.job_ids()?,
+                Duration::ZERO,
+            )
+            .map_err(|error| data_dir_error(error.into()))?;
+        }
+        tracing::info!(
+            store = %backends.store.describe(),
+            blobs = %backends.blobs.describe(),
+            requeued_interrupted = recovery.requeued,
+            canceled_interrupted = recovery.canceled,
+            failed_retries_exhausted = recovery.exhausted,
+            removed_leftovers = removed + orphans,
+            "storage ready"
+        );
+        Ok(Opened { data, backends })
+    })
+    .await
+    .expect("start-up does not panic")
+}
+
+fn start_workers(
+    config: &Config,
+    components: Components,
+    backends: &Backends,
+    data: &DataDir,
+    queue: &Arc<JobQueue>,
+    board: &Arc<WorkerBoard>,
+    metrics: &Arc<Metrics>,
+) -> Result<WorkerPool, StartError> {
+    let mut hooks: Vec<Arc<dyn JobHook>> = vec![Arc::clone(metrics) as Arc<dyn JobHook>];
+    hooks.extend(components.hooks);
+    WorkerPool::start(
+        WorkerContext {
+            store: Arc::clone(&backends.store),
+            blobs: Arc::clone(&backends.blobs),
+            exclusive: backends.exclusive,
+            queue: Arc::clone(queue),
+            board: Arc::clone(board),
+            engine: components.engine,
+            hooks,
+            data: data.clone(),
+            limits: config.limits,
+            job_timeout: config.job_timeout,
+            leases: config.leases,
+            max_attempts: config.max_attempts,
+        },
+        config.workers,
+    )
+    .map_err(StartError::Workers)
 }
 
 impl RunningService {
@@ -258,12 +314,73 @@ impl RunningService {
 
 /// `spinrate serve`: runs until SIGTERM or SIGINT; returns the exit code.
 pub fn run(args: ServeArgs) -> i32 {
+    let Some((config, tracker, runtime)) = prepare("serve", args) else {
+        return 2;
+    };
+    runtime.block_on(async {
+        let service = match start(config, Components::standard_with_tracker(tracker)).await {
+            Ok(service) => service,
+            Err(error) => return start_failed("serve", &error),
+        };
+        // The first stdout line, for scripts and tests that asked for port 0.
+        print_ready(&format!("listening on {}", service.local_addr()));
+        let signal = wait_for_stop_signal().await;
+        tracing::info!(signal, "stopping: no new jobs; finishing running ones");
+        service.shutdown().await;
+        0
+    })
+}
+
+/// `spinrate worker`: measurement workers without the HTTP API, taking jobs from the shared
+/// store (`--database-url`, `--blob-store`) until SIGTERM or SIGINT; returns the exit code.
+pub fn run_worker(args: ServeArgs) -> i32 {
+    let Some((config, tracker, runtime)) = prepare("worker", args) else {
+        return 2;
+    };
+    if config.backend == backends::Backend::Local {
+        logging::stderr_line(
+            "spinrate worker: needs --database-url and --blob-store (the store it shares with \
+             `serve --workers 0`); a single machine runs `spinrate serve`, which has workers",
+        );
+        return 2;
+    }
+    runtime.block_on(async {
+        let started = async {
+            let Opened { data, backends } = open_backends(&config).await?;
+            let queue = JobQueue::new(config.queue_capacity);
+            let board = Arc::new(WorkerBoard::default());
+            let metrics = Arc::new(Metrics::default());
+            let components = Components::standard_with_tracker(tracker);
+            start_workers(
+                &config, components, &backends, &data, &queue, &board, &metrics,
+            )
+        };
+        let pool = match started.await {
+            Ok(pool) => pool,
+            Err(error) => return start_failed("worker", &error),
+        };
+        tracing::info!(workers = config.workers, "worker ready");
+        print_ready("worker ready");
+        let signal = wait_for_stop_signal().await;
+        tracing::info!(signal, "stopping: finishing running jobs");
+        pool.shutdown(config.shutdown_grace).await;
+        tracing::info!("stopped");
+        0
+    })
+}
+
+/// The configuration, logging, tracker and runtime both process roles start from; `None`
+/// (exit code 2) after reporting a configuration error.
+fn prepare(
+    command: &str,
+    args: ServeArgs,
+) -> Option<(Config, Box<dyn Tracker>, tokio::runtime::Runtime)> {
     let tracker_choice = args.tracker.clone();
     let config = match Config::parse(args) {
         Ok(config) => config,
         Err(message) => {
-            logging::stderr_line(&format!("spinrate serve: {message}"));
-            return 2;
+            logging::stderr_line(&format!("spinrate {command}: {message}"));
+            return None;
         }
     };
     logging::init(config.log_format);
@@ -273,42 +390,36 @@ pub fn run(args: ServeArgs) -> i32 {
         Ok(tracker) => tracker,
         Err(error) => {
             tracing::error!(code = error.code(), %error, "cannot set up the tracker");
-            logging::stderr_line(&format!("spinrate serve: {}: {error}", error.code()));
-            return 2;
+            logging::stderr_line(&format!("spinrate {command}: {}: {error}", error.code()));
+            return None;
         }
     };
     tracing::info!(tracker = %tracker.name(), "tracker ready");
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
+    match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .thread_name("spinrate-http")
         .build()
     {
-        Ok(runtime) => runtime,
+        Ok(runtime) => Some((config, tracker, runtime)),
         Err(error) => {
             logging::stderr_line(&format!(
-                "spinrate serve: cannot start the async runtime: {error}"
+                "spinrate {command}: cannot start the async runtime: {error}"
             ));
-            return 1;
+            None
         }
-    };
-    runtime.block_on(async {
-        let service = match start(config, Components::standard_with_tracker(tracker)).await {
-            Ok(service) => service,
-            Err(error) => {
-                tracing::error!(%error, "cannot start");
-                logging::stderr_line(&format!("spinrate serve: {error}"));
-                return 1;
-            }
-        };
-        // The first stdout line, for scripts and tests that asked for port 0.
-        let mut stdout = std::io::stdout();
-        let _ = writeln!(stdout, "listening on {}", service.local_addr());
-        let _ = stdout.flush();
-        let signal = wait_for_stop_signal().await;
-        tracing::info!(signal, "stopping: no new jobs; finishing running ones");
-        service.shutdown().await;
-        0
-    })
+    }
+}
+
+fn start_failed(command: &str, error: &StartError) -> i32 {
+    tracing::error!(%error, "cannot start");
+    logging::stderr_line(&format!("spinrate {command}: {error}"));
+    1
+}
+
+fn print_ready(line: &str) {
+    let mut stdout = std::io::stdout();
+    let _ = writeln!(stdout, "{line}");
+    let _ = stdout.flush();
 }
 
 async fn wait_for_stop_signal() -> &'static str {

@@ -1,7 +1,7 @@
 //! Diagnostic pictures of each job: drawn by the worker when a job succeeds
 //! ([`DiagnosticPictures`]), served by `GET /v1/jobs/{id}/overlay.png` and `…/plot.png`.
 
-use std::time::{Instant, UNIX_EPOCH};
+use std::time::Instant;
 
 use axum::body::Body;
 use axum::extract::{Path, State};
@@ -12,7 +12,7 @@ use axum::routing::get;
 use super::access::Caller;
 use super::api::AppState;
 use super::error::ApiError;
-use super::http::{Endpoint, if_none_match, parse_job_id, set_etag};
+use super::http::{Endpoint, blocking, if_none_match, parse_job_id, set_etag};
 use super::job::JobStatus;
 use super::worker::{FinishedJob, JobHook, JobOutcome};
 use crate::engine::DecodeLimits;
@@ -98,27 +98,17 @@ async fn picture(
         JobStatus::Queued | JobStatus::Running => return Err(ApiError::JobNotFinished(job.status)),
         JobStatus::Failed | JobStatus::Canceled => return Err(ApiError::NoDiagnostics(job.status)),
     }
-    let path = state.data_dir().job_dir(id).join(file);
-    // A picture that was never drawn (or has gone) is the client's 404, anything else ours.
-    let read_error = |error: std::io::Error| {
-        if error.kind() == std::io::ErrorKind::NotFound {
-            ApiError::PictureUnavailable(file)
-        } else {
-            ApiError::Internal(format!("reading {file}: {error}"))
-        }
-    };
-    let metadata = tokio::fs::metadata(&path).await.map_err(read_error)?;
-    let modified = metadata
-        .modified()
-        .ok()
-        .and_then(|t| t.duration_since(UNIX_EPOCH).ok())
-        .map_or(0, |d| d.as_nanos());
-    let etag = format!("\"{}-{file}-{}-{modified:x}\"", id.simple(), metadata.len());
+    let blobs = state.blobs();
+    let artifact = blocking(move || blobs.read_artifact(id, file))
+        .await?
+        .map_err(|error| ApiError::Internal(format!("reading {file}: {error}")))?
+        // A picture that was never drawn is the client's 404.
+        .ok_or(ApiError::PictureUnavailable(file))?;
+    let etag = format!("\"{}-{file}-{}\"", id.simple(), artifact.version);
     let mut response = if if_none_match(&headers, &etag) {
         StatusCode::NOT_MODIFIED.into_response()
     } else {
-        let bytes = tokio::fs::read(&path).await.map_err(read_error)?;
-        let mut response = Body::from(bytes).into_response();
+        let mut response = Body::from(artifact.bytes).into_response();
         response
             .headers_mut()
             .insert(header::CONTENT_TYPE, HeaderValue::from_static("image/png"));

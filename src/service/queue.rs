@@ -1,14 +1,13 @@
-//! The in-memory queue of job ids waiting for a worker. SQLite is the record of truth; this is
-//! its index for the workers plus the admission check that keeps the queue bounded.
+//! The queue's admission check and the workers' wake-up call. The queue itself is the job
+//! store (its queued rows, shared by every process); this process adds the uploads it is
+//! still receiving, so the queue stays bounded while bodies arrive.
 //!
-//! An upload first reserves a slot (before the slow probe and disk work), then commits it with
-//! the job id once the job row is stored. Jobs recovered at start-up are pushed regardless of
-//! capacity: they were acknowledged, so they must run.
+//! An upload first reserves a slot (before the slow body, probe and storage work), counted
+//! against the jobs queued in the store plus this process's other reservations; the store
+//! checks the capacity again, atomically, when it inserts the job.
 
-use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
-
-use uuid::Uuid;
+use std::time::Duration;
 
 pub struct JobQueue {
     capacity: usize,
@@ -17,15 +16,16 @@ pub struct JobQueue {
 }
 
 struct QueueState {
-    waiting: VecDeque<Uuid>,
     reserved: usize,
+    /// Bumped by every stored job, so a worker that looked at the store just before it knows
+    /// to look again.
+    stored: u64,
     closed: bool,
 }
 
-/// A held queue slot; dropping it without [`Reservation::commit`] gives the slot back.
+/// A held queue slot; dropping it gives the slot back.
 pub struct Reservation {
     queue: Arc<JobQueue>,
-    committed: bool,
 }
 
 impl JobQueue {
@@ -33,8 +33,8 @@ impl JobQueue {
         Arc::new(Self {
             capacity,
             state: Mutex::new(QueueState {
-                waiting: VecDeque::new(),
                 reserved: 0,
+                stored: 0,
                 closed: false,
             }),
             wake: Condvar::new(),
@@ -49,89 +49,55 @@ impl JobQueue {
         self.capacity
     }
 
-    /// Jobs waiting for a worker.
-    pub fn depth(&self) -> usize {
-        self.lock().waiting.len()
-    }
-
-    /// True when an upload arriving now would be refused.
-    pub fn is_full(&self) -> bool {
-        let state = self.lock();
-        state.waiting.len() + state.reserved >= self.capacity
-    }
-
-    /// Holds a slot for an upload being stored; `None` when the queue is full.
-    pub fn try_reserve(self: &Arc<Self>) -> Option<Reservation> {
+    /// Holds a slot for an upload being received, with `waiting` jobs queued in the store;
+    /// `None` when the queue is full or closed.
+    pub fn try_reserve(self: &Arc<Self>, waiting: usize) -> Option<Reservation> {
         let mut state = self.lock();
-        if state.closed || state.waiting.len() + state.reserved >= self.capacity {
+        if state.closed || waiting + state.reserved >= self.capacity {
             return None;
         }
         state.reserved += 1;
         Some(Reservation {
             queue: Arc::clone(self),
-            committed: false,
         })
     }
 
-    /// Queues a job that was already acknowledged (start-up recovery), ignoring capacity.
-    pub fn push_recovered(&self, id: Uuid) {
-        self.lock().waiting.push_back(id);
+    /// Where the store's queue stands, for [`JobQueue::wait_for_work`].
+    pub fn mark(&self) -> u64 {
+        self.lock().stored
+    }
+
+    /// Waits until a job is stored after `mark` or `poll` passes (jobs stored by other
+    /// processes, or put back by the lease check, are found by the poll); false once closed.
+    pub fn wait_for_work(&self, mark: u64, poll: Duration) -> bool {
+        let state = self.lock();
+        let (state, _) = self
+            .wake
+            .wait_timeout_while(state, poll, |state| !state.closed && state.stored == mark)
+            .expect("job queue lock");
+        !state.closed
+    }
+
+    /// A job was stored (or put back): wakes a waiting worker.
+    pub fn notify_stored(&self) {
+        self.lock().stored += 1;
         self.wake.notify_one();
-    }
-
-    /// Takes the oldest waiting job, blocking until there is one; `None` once closed.
-    pub fn pop(&self) -> Option<Uuid> {
-        let mut state = self.lock();
-        loop {
-            if state.closed {
-                return None;
-            }
-            if let Some(id) = state.waiting.pop_front() {
-                return Some(id);
-            }
-            state = self.wake.wait(state).expect("job queue lock");
-        }
-    }
-
-    /// Drops a waiting job (it was canceled); false when no worker was waiting for it.
-    pub fn remove(&self, id: Uuid) -> bool {
-        let mut state = self.lock();
-        let before = state.waiting.len();
-        state.waiting.retain(|queued| *queued != id);
-        before != state.waiting.len()
     }
 
     pub fn is_closed(&self) -> bool {
         self.lock().closed
     }
 
-    /// Stops handing out jobs and refuses reservations; waiting jobs stay stored as queued.
+    /// Stops handing out work and refuses reservations; waiting jobs stay stored as queued.
     pub fn close(&self) {
         self.lock().closed = true;
         self.wake.notify_all();
     }
 }
 
-impl Reservation {
-    /// Turns the held slot into the waiting job `id`.
-    pub fn commit(mut self, id: Uuid) {
-        self.committed = true;
-        let mut state = self.queue.lock();
-        state.reserved -= 1;
-        // After close the job stays queued in the database and runs on the next start.
-        if !state.closed {
-            state.waiting.push_back(id);
-        }
-        drop(state);
-        self.queue.wake.notify_one();
-    }
-}
-
 impl Drop for Reservation {
     fn drop(&mut self) {
-        if !self.committed {
-            self.queue.lock().reserved -= 1;
-        }
+        self.queue.lock().reserved -= 1;
     }
 }
 
@@ -140,42 +106,43 @@ mod tests {
     use super::*;
 
     #[test]
-    fn reservations_count_against_capacity_until_dropped() {
-        let queue = JobQueue::new(2);
-        let first = queue.try_reserve().unwrap();
-        let second = queue.try_reserve().unwrap();
-        assert!(queue.is_full());
-        assert!(queue.try_reserve().is_none());
+    fn reservations_and_stored_jobs_count_against_capacity() {
+        let queue = JobQueue::new(3);
+        let first = queue.try_reserve(1).unwrap();
+        let second = queue.try_reserve(1).unwrap();
+        assert!(queue.try_reserve(1).is_none());
+        assert!(queue.try_reserve(0).is_some());
         drop(second);
-        assert!(!queue.is_full());
-        let id = Uuid::now_v7();
-        first.commit(id);
-        assert_eq!(queue.depth(), 1);
-        assert_eq!(queue.pop(), Some(id));
+        assert!(queue.try_reserve(1).is_some());
+        drop(first);
+        assert!(queue.try_reserve(3).is_none());
     }
 
     #[test]
-    fn recovered_jobs_ignore_capacity_and_keep_their_order() {
+    fn a_stored_job_wakes_a_waiting_worker_and_close_wakes_them_all() {
         let queue = JobQueue::new(1);
-        let ids: Vec<Uuid> = (0..3).map(|_| Uuid::now_v7()).collect();
-        for id in &ids {
-            queue.push_recovered(*id);
-        }
-        assert!(queue.try_reserve().is_none());
-        assert!(queue.remove(ids[1]));
-        assert_eq!(queue.pop(), Some(ids[0]));
-        assert_eq!(queue.pop(), Some(ids[2]));
-    }
-
-    #[test]
-    fn close_wakes_waiting_workers() {
-        let queue = JobQueue::new(1);
+        let mark = queue.mark();
         let waiter = {
             let queue = Arc::clone(&queue);
-            std::thread::spawn(move || queue.pop())
+            std::thread::spawn(move || queue.wait_for_work(mark, Duration::from_secs(60)))
         };
-        std::thread::sleep(std::time::Duration::from_millis(20));
+        std::thread::sleep(Duration::from_millis(20));
+        queue.notify_stored();
+        assert!(
+            waiter.join().unwrap(),
+            "woken by the stored job, not closed"
+        );
+        // Stored since the mark: no wait at all.
+        assert!(queue.wait_for_work(mark, Duration::from_secs(60)));
+
+        let mark = queue.mark();
+        let waiter = {
+            let queue = Arc::clone(&queue);
+            std::thread::spawn(move || queue.wait_for_work(mark, Duration::from_secs(60)))
+        };
+        std::thread::sleep(Duration::from_millis(20));
         queue.close();
-        assert_eq!(waiter.join().unwrap(), None);
+        assert!(!waiter.join().unwrap());
+        assert!(queue.try_reserve(0).is_none());
     }
 }

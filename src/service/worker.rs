@@ -1,5 +1,5 @@
-//! The worker pool: dedicated OS threads (never the async runtime's) that take job ids from the
-//! queue and run the engine on them, one job per thread at a time.
+//! The worker pool: dedicated OS threads (never the async runtime's) that claim jobs from the
+//! store and run the engine on them, one job per thread at a time.
 //!
 //! Isolation: each measurement runs inside `catch_unwind`, so a panic fails that job only.
 //! Time limit: a watchdog thread raises the job's cancel flag at its deadline; the engine
@@ -7,6 +7,10 @@
 //! running jobs get a grace period, then are stopped and put back in the queue for the next
 //! start. Every final state is written with the attempt number as a guard, so a job finishes
 //! exactly once.
+//!
+//! Leases: the watchdog renews the lease of every job this process runs (and learns of cancel
+//! requests made through any API process), and puts back in the queue the jobs whose lease
+//! lapsed because their worker died.
 
 use std::collections::HashMap;
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -19,12 +23,15 @@ use std::time::{Duration, Instant};
 use serde_json::{Value, json};
 use uuid::Uuid;
 
+use super::backends::Leases;
+use super::blobs::{self, BlobStore, WorkingCopy};
 use super::files::DataDir;
 use super::job::{JobError, JobRecord, timestamp_now};
 use super::metadata::JobMetadata;
 use super::queue::JobQueue;
-use super::store::{Finish, Store, StoreError};
+use super::store::{Abandoned, Finish, JobStore, Lease, StoreError};
 use crate::engine::{DecodeLimits, Engine, EngineError, JobControl, Measurement};
+use crate::render::{OVERLAY_FILE, PLOT_FILE};
 
 /// How a finished job ended, as hooks see it.
 #[derive(Debug)]
@@ -38,7 +45,8 @@ pub enum JobOutcome {
 pub struct FinishedJob<'a> {
     pub id: Uuid,
     pub attempt: i64,
-    /// `jobs/{id}/` in the data directory: where per-job artifacts (overlay, plots) go.
+    /// The job's working folder: per-job artifacts (overlay, plots) go here, and are stored
+    /// with the job once the hooks return.
     pub job_dir: &'a Path,
     pub clip_path: &'a Path,
     pub metadata: &'a JobMetadata,
@@ -50,8 +58,8 @@ pub struct FinishedJob<'a> {
 /// Observes every job a worker finishes (succeeded, failed or canceled while running).
 ///
 /// Hooks run on the worker thread, inside the job's log span, after the measurement and
-/// *before* the final state is stored: artifacts a hook writes into `job_dir` exist by the time
-/// a client sees the job finished. A panicking hook is logged and does not affect the job.
+/// *before* the final state is stored: artifacts a hook writes into `job_dir` are stored by the
+/// time a client sees the job finished. A panicking hook is logged and does not affect the job.
 pub trait JobHook: Send + Sync {
     fn on_job_finished(&self, job: &FinishedJob<'_>);
 }
@@ -63,6 +71,8 @@ enum StopReason {
     Canceled = 1,
     TimedOut = 2,
     ShuttingDown = 3,
+    /// The job's lease lapsed and it went back to the queue: another worker may have it.
+    LeaseLost = 4,
 }
 
 /// A job a worker is on.
@@ -96,6 +106,7 @@ impl RunningJob {
             1 => StopReason::Canceled,
             2 => StopReason::TimedOut,
             3 => StopReason::ShuttingDown,
+            4 => StopReason::LeaseLost,
             _ => StopReason::None,
         }
     }
@@ -133,9 +144,9 @@ impl WorkerBoard {
         }
     }
 
-    fn register(&self, id: Uuid, timeout: Duration) -> Arc<RunningJob> {
+    fn register(&self, id: Uuid, attempt: i64, timeout: Duration) -> Arc<RunningJob> {
         let job = Arc::new(RunningJob {
-            attempt: AtomicI64::new(0),
+            attempt: AtomicI64::new(attempt),
             cancel: AtomicBool::new(false),
             reason: AtomicU8::new(StopReason::None as u8),
             deadline: Instant::now() + timeout,
@@ -159,7 +170,11 @@ impl WorkerBoard {
 
 /// Everything a worker thread needs.
 pub struct WorkerContext {
-    pub store: Arc<Store>,
+    pub store: Arc<dyn JobStore>,
+    pub blobs: Arc<dyn BlobStore>,
+    /// True when this process alone uses the store (it recovered every job at start, and no
+    /// other process can leave clips without jobs).
+    pub exclusive: bool,
     pub queue: Arc<JobQueue>,
     pub board: Arc<WorkerBoard>,
     pub engine: Arc<Engine>,
@@ -167,6 +182,8 @@ pub struct WorkerContext {
     pub data: DataDir,
     pub limits: DecodeLimits,
     pub job_timeout: Duration,
+    pub leases: Leases,
+    pub max_attempts: u32,
 }
 
 /// After the deadline, how long an engine may ignore its cancel flag before the watchdog fails
@@ -175,6 +192,11 @@ const STUCK_GRACE: Duration = Duration::from_secs(10);
 const WATCHDOG_TICK: Duration = Duration::from_millis(100);
 /// Progress is stored at most this often, so a chatty engine does not flood the database.
 const PROGRESS_INTERVAL: Duration = Duration::from_millis(500);
+/// An idle worker looks at the store this often for jobs other processes stored; jobs stored
+/// by this process wake it at once.
+const CLAIM_POLL: Duration = Duration::from_secs(1);
+/// How often stored clips without a job are looked for, in a shared store.
+const ORPHAN_SWEEP: Duration = Duration::from_secs(600);
 
 pub struct WorkerPool {
     context: Arc<WorkerContext>,
@@ -191,9 +213,10 @@ impl WorkerPool {
             // Counted before the thread starts so readiness never sees a pool still booting.
             context.board.alive.fetch_add(1, Ordering::SeqCst);
             let thread_context = Arc::clone(&context);
+            let name = format!("{}/worker-{index}", process_name());
             let spawned = std::thread::Builder::new()
                 .name(format!("spinrate-worker-{index}"))
-                .spawn(move || worker_loop(&thread_context));
+                .spawn(move || worker_loop(&thread_context, &name));
             match spawned {
                 Ok(handle) => threads.push(handle),
                 Err(error) => {
@@ -282,14 +305,39 @@ impl Drop for AliveGuard<'_> {
     }
 }
 
-fn worker_loop(context: &WorkerContext) {
+fn worker_loop(context: &WorkerContext, name: &str) {
     let _alive = AliveGuard(&context.board);
-    while let Some(id) = context.queue.pop() {
-        if !wait_for_storage(context) {
-            break; // shutting down: the job is still stored as queued
+    loop {
+        let mark = context.queue.mark();
+        if context.queue.is_closed() || !wait_for_storage(context) {
+            break; // shutting down: queued jobs stay stored as queued
         }
-        run_job(context, id);
+        let claimed = context
+            .store
+            .claim_next(name, &timestamp_now(), context.leases.lease);
+        let idle = match claimed {
+            Ok(Some(job)) => {
+                run_job(context, job);
+                continue;
+            }
+            Ok(None) => CLAIM_POLL,
+            Err(error) => {
+                tracing::error!(%error, "could not claim a job; trying again shortly");
+                STORAGE_POLL
+            }
+        };
+        if !context.queue.wait_for_work(mark, idle) {
+            break;
+        }
     }
+}
+
+/// Where this process runs, for the lease's owner: `host/pid`.
+fn process_name() -> String {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|name| name.trim().to_owned())
+        .unwrap_or_else(|_| "localhost".to_owned());
+    format!("{host}/{}", std::process::id())
 }
 
 /// How often a worker looks again at a full disk, or retries a failed state write (doubling
@@ -340,31 +388,29 @@ fn write_with_retry<T>(
     }
 }
 
-fn run_job(context: &WorkerContext, id: Uuid) {
-    // Registered before the claim, so a cancel that sees the job running also finds it here.
-    let running = context.board.register(id, context.job_timeout);
-    let claimed = context.store.claim(id, &timestamp_now());
-    let job = match claimed {
-        Ok(Some(job)) => job,
-        Ok(None) => {
-            // Canceled while it waited.
-            context.board.unregister(id);
-            return;
-        }
-        Err(error) => {
-            context.board.unregister(id);
-            tracing::error!(job_id = %id, %error, "could not claim a job; retrying it shortly");
-            std::thread::sleep(Duration::from_secs(1));
-            context.queue.push_recovered(id);
-            return;
-        }
-    };
-    running.attempt.store(job.attempts, Ordering::SeqCst);
+fn run_job(context: &WorkerContext, job: JobRecord) {
+    let id = job.id;
+    let running = context
+        .board
+        .register(id, job.attempts, context.job_timeout);
+    // A cancel that came between the claim and the registration was only stored.
+    if let Ok(Lease::Held {
+        cancel_requested: true,
+    }) = context
+        .store
+        .renew_lease(id, job.attempts, context.leases.lease)
+    {
+        running.stop(StopReason::Canceled);
+    }
     let span = tracing::info_span!("job", job_id = %id, attempt = job.attempts);
     let _entered = span.enter();
     tracing::info!(clip_bytes = job.upload_bytes, "measuring");
 
-    let outcome = measure(context, &job, &running);
+    let Some(copy) = check_out(context, &job) else {
+        context.board.unregister(id);
+        return;
+    };
+    let outcome = measure(context, &job, &running, &copy.clip);
     context.board.unregister(id);
     if running.abandoned.load(Ordering::SeqCst) {
         tracing::warn!("the measurement returned after the watchdog had failed the job");
@@ -375,14 +421,46 @@ fn run_job(context: &WorkerContext, id: Uuid) {
             outcome,
             metadata,
             duration,
-        } => finish(context, &job, &metadata, &outcome, duration),
+        } => finish(context, &job, &copy, &metadata, &outcome, duration),
         Measured::Interrupted => match context.store.requeue(id, job.attempts) {
             Ok(_) => tracing::info!("stopped for shutdown; back in the queue"),
-            // Shutting down: the next start puts it back in the queue.
+            // Shutting down: the next start (or the lease check) puts it back in the queue.
             Err(error) => {
-                tracing::error!(%error, "could not requeue; the next start will recover it");
+                tracing::error!(%error, "could not requeue; it goes back once its lease lapses");
             }
         },
+        Measured::LeaseLost => {
+            tracing::warn!("the job's lease lapsed and it went back to the queue; result dropped");
+        }
+    }
+}
+
+/// The job's clip at a local path. A clip that is gone fails the job; a store out of reach
+/// puts it back in the queue for a moment later.
+fn check_out(context: &WorkerContext, job: &JobRecord) -> Option<WorkingCopy> {
+    match context.blobs.check_out(job.id, &job.clip_file) {
+        Ok(copy) => Some(copy),
+        Err(error) if error.kind() == std::io::ErrorKind::NotFound => {
+            tracing::error!(%error, "the job's clip is missing from the blob store");
+            let failed = Finish::Failed(JobError {
+                code: "clip_missing".into(),
+                message: "the uploaded clip is no longer in the blob store".into(),
+            });
+            write_with_retry(context, "the final state", || {
+                context
+                    .store
+                    .finish(job.id, job.attempts, &timestamp_now(), &failed)
+            });
+            None
+        }
+        Err(error) => {
+            tracing::error!(%error, "could not fetch the clip; the job goes back to the queue");
+            if let Err(error) = context.store.requeue(job.id, job.attempts) {
+                tracing::error!(%error, "could not requeue; it goes back once its lease lapses");
+            }
+            std::thread::sleep(STORAGE_POLL);
+            None
+        }
     }
 }
 
@@ -394,9 +472,16 @@ enum Measured {
     },
     /// Stopped because the service is shutting down: the job runs again on the next start.
     Interrupted,
+    /// Stopped because the lease lapsed: the job is someone else's now.
+    LeaseLost,
 }
 
-fn measure(context: &WorkerContext, job: &JobRecord, running: &RunningJob) -> Measured {
+fn measure(
+    context: &WorkerContext,
+    job: &JobRecord,
+    running: &RunningJob,
+    clip: &Path,
+) -> Measured {
     let metadata = match JobMetadata::parse(job.metadata.to_string().as_bytes()) {
         Ok(metadata) => metadata,
         Err(error) => {
@@ -411,8 +496,7 @@ fn measure(context: &WorkerContext, job: &JobRecord, running: &RunningJob) -> Me
         }
     };
     let options = metadata.measure_options(context.limits);
-    let clip = context.data.job_dir(job.id).join(&job.clip_file);
-    let progress = ProgressReporter::new(&context.store, job.id, job.attempts);
+    let progress = ProgressReporter::new(context.store.as_ref(), job.id, job.attempts);
     let report = |fraction: f32| progress.report(fraction);
     let control = JobControl {
         progress: &report,
@@ -420,11 +504,12 @@ fn measure(context: &WorkerContext, job: &JobRecord, running: &RunningJob) -> Me
     };
     let started = Instant::now();
     let measured = catch_unwind(AssertUnwindSafe(|| {
-        context.engine.measure(&clip, &options, &control)
+        context.engine.measure(clip, &options, &control)
     }));
     let duration = started.elapsed();
     let outcome = match (measured, running.reason()) {
         (_, StopReason::Canceled) => JobOutcome::Canceled,
+        (_, StopReason::LeaseLost) => return Measured::LeaseLost,
         (Ok(Ok(measurement)), _) => JobOutcome::Succeeded(Box::new(measurement)),
         (_, StopReason::ShuttingDown) => return Measured::Interrupted,
         (_, StopReason::TimedOut) => JobOutcome::Failed(timeout_error(context.job_timeout)),
@@ -448,24 +533,30 @@ fn measure(context: &WorkerContext, job: &JobRecord, running: &RunningJob) -> Me
 fn finish(
     context: &WorkerContext,
     job: &JobRecord,
+    copy: &WorkingCopy,
     metadata: &JobMetadata,
     outcome: &JobOutcome,
     duration: Duration,
 ) {
-    let job_dir = context.data.job_dir(job.id);
-    let clip_path = job_dir.join(&job.clip_file);
     on_job_finished(
         &context.hooks,
         &FinishedJob {
             id: job.id,
             attempt: job.attempts,
-            job_dir: &job_dir,
-            clip_path: &clip_path,
+            job_dir: &copy.dir,
+            clip_path: &copy.clip,
             metadata,
             outcome,
             duration,
         },
     );
+    if matches!(outcome, JobOutcome::Succeeded(_))
+        && let Err(error) = context
+            .blobs
+            .check_in(job.id, copy, &[OVERLAY_FILE, PLOT_FILE])
+    {
+        tracing::warn!(%error, "the diagnostic pictures could not be stored");
+    }
     let final_state = match outcome {
         JobOutcome::Succeeded(measurement) => match split_measurement(measurement) {
             Ok((result, diagnostics)) => Finish::Succeeded {
@@ -562,14 +653,14 @@ fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
 
 /// Stores the engine's progress, throttled.
 struct ProgressReporter<'a> {
-    store: &'a Store,
+    store: &'a dyn JobStore,
     id: Uuid,
     attempt: i64,
     last: Mutex<(Instant, f32)>,
 }
 
 impl<'a> ProgressReporter<'a> {
-    fn new(store: &'a Store, id: Uuid, attempt: i64) -> Self {
+    fn new(store: &'a dyn JobStore, id: Uuid, attempt: i64) -> Self {
         Self {
             store,
             id,
@@ -601,6 +692,7 @@ impl<'a> ProgressReporter<'a> {
 
 fn watchdog_loop(context: &WorkerContext, stop: &(Mutex<bool>, Condvar)) {
     let (stopped, wake) = stop;
+    let mut keeper = LeaseKeeper::new(context);
     let mut guard = stopped.lock().expect("watchdog lock");
     while !*guard {
         guard = wake
@@ -608,28 +700,132 @@ fn watchdog_loop(context: &WorkerContext, stop: &(Mutex<bool>, Condvar)) {
             .expect("watchdog lock")
             .0;
         let now = Instant::now();
-        for (id, job) in context.board.snapshot() {
-            if now < job.deadline {
-                continue;
-            }
-            if job.stop(StopReason::TimedOut) {
-                tracing::warn!(job_id = %id, "time limit reached; stopping the measurement");
-            }
-            let attempt = job.attempt.load(Ordering::SeqCst);
-            if job.reason() != StopReason::ShuttingDown
-                && attempt > 0
-                && now >= job.deadline + STUCK_GRACE
-                && !job.abandoned.swap(true, Ordering::SeqCst)
-            {
-                tracing::error!(
-                    job_id = %id,
-                    "the measurement ignores its cancel flag; failing the job, its worker stays busy"
-                );
-                let failed = Finish::Failed(timeout_error(context.job_timeout));
-                if let Err(error) = context.store.finish(id, attempt, &timestamp_now(), &failed) {
-                    tracing::error!(job_id = %id, %error, "could not fail a stuck job");
-                }
+        enforce_deadlines(context, now);
+        keeper.tick(context, now);
+    }
+}
+
+fn enforce_deadlines(context: &WorkerContext, now: Instant) {
+    for (id, job) in context.board.snapshot() {
+        if now < job.deadline {
+            continue;
+        }
+        if job.stop(StopReason::TimedOut) {
+            tracing::warn!(job_id = %id, "time limit reached; stopping the measurement");
+        }
+        let attempt = job.attempt.load(Ordering::SeqCst);
+        if job.reason() != StopReason::ShuttingDown
+            && attempt > 0
+            && now >= job.deadline + STUCK_GRACE
+            && !job.abandoned.swap(true, Ordering::SeqCst)
+        {
+            tracing::error!(
+                job_id = %id,
+                "the measurement ignores its cancel flag; failing the job, its worker stays busy"
+            );
+            let failed = Finish::Failed(timeout_error(context.job_timeout));
+            if let Err(error) = context.store.finish(id, attempt, &timestamp_now(), &failed) {
+                tracing::error!(job_id = %id, %error, "could not fail a stuck job");
             }
         }
+    }
+}
+
+/// The watchdog's store duties, each on its own period: renewing this process's leases,
+/// taking back jobs whose lease lapsed, and (in a shared store) removing clips no job has.
+struct LeaseKeeper {
+    next_renewal: Instant,
+    next_reclaim: Instant,
+    next_sweep: Instant,
+}
+
+impl LeaseKeeper {
+    fn new(context: &WorkerContext) -> Self {
+        let now = Instant::now();
+        Self {
+            next_renewal: now + context.leases.lease / 3,
+            next_reclaim: now,
+            next_sweep: now,
+        }
+    }
+
+    fn tick(&mut self, context: &WorkerContext, now: Instant) {
+        let lease = context.leases.lease;
+        if now >= self.next_renewal {
+            renew_leases(context);
+            self.next_renewal = now + lease / 3;
+        }
+        if now >= self.next_reclaim {
+            reclaim_lapsed(context);
+            self.next_reclaim = now + lease / 2;
+        }
+        if !context.exclusive && now >= self.next_sweep {
+            sweep_orphans(context);
+            self.next_sweep = now + ORPHAN_SWEEP;
+        }
+    }
+}
+
+/// Extends the lease of every job this process runs; a stored cancel request (made through
+/// any process) or a lost lease stops the measurement.
+fn renew_leases(context: &WorkerContext) {
+    for (id, job) in context.board.snapshot() {
+        let attempt = job.attempt.load(Ordering::SeqCst);
+        match context.store.renew_lease(id, attempt, context.leases.lease) {
+            Ok(Lease::Held {
+                cancel_requested: true,
+            }) => {
+                if job.stop(StopReason::Canceled) {
+                    tracing::info!(job_id = %id, "cancel requested; stopping the measurement");
+                }
+            }
+            Ok(Lease::Held { .. }) => {}
+            Ok(Lease::Lost) => {
+                if job.stop(StopReason::LeaseLost) {
+                    tracing::warn!(job_id = %id, "the job's lease was lost; stopping");
+                }
+            }
+            Err(error) => tracing::warn!(job_id = %id, %error, "could not renew a job's lease"),
+        }
+    }
+}
+
+/// Puts back in the queue the jobs whose worker died (their lease lapsed); any process may
+/// do it, and the store makes sure each is taken back once.
+fn reclaim_lapsed(context: &WorkerContext) {
+    let max_attempts = i64::from(context.max_attempts);
+    match context
+        .store
+        .requeue_abandoned(Abandoned::LeaseExpired, &timestamp_now(), max_attempts)
+    {
+        Ok(recovery) if recovery != Default::default() => {
+            tracing::warn!(
+                requeued = recovery.requeued,
+                canceled = recovery.canceled,
+                failed_retries_exhausted = recovery.exhausted,
+                "took back jobs whose worker stopped renewing its lease"
+            );
+            if recovery.requeued > 0 {
+                context.queue.notify_stored();
+            }
+        }
+        Ok(_) => {}
+        Err(error) => tracing::warn!(%error, "could not look for jobs with lapsed leases"),
+    }
+}
+
+fn sweep_orphans(context: &WorkerContext) {
+    let removed = context
+        .store
+        .job_ids()
+        .map_err(|e| e.to_string())
+        .and_then(|known| {
+            blobs::remove_orphans(context.blobs.as_ref(), &known, context.leases.orphan_grace)
+                .map_err(|e| e.to_string())
+        });
+    match removed {
+        Ok(0) => {}
+        Ok(removed) => tracing::info!(removed, "removed stored clips that no job refers to"),
+        Err(error) => tracing::warn!(%error, "could not look for stored clips without a job"),
     }
 }

@@ -1,5 +1,9 @@
 //! Shared helpers for the service tests: synthetic clips, a server on port 0 with a fresh data
 //! directory, uploads and polling over real HTTP.
+//!
+//! The servers use SQLite and the data directory, or, with `SPINRATE_TEST_BACKEND=shared`, a
+//! fresh PostgreSQL database and S3 prefix each, on the servers `scripts/test-backends.sh`
+//! started (`scripts/test.sh` runs the service tests both ways).
 #![allow(dead_code)] // each test file uses its own subset
 
 use std::path::{Path, PathBuf};
@@ -10,6 +14,8 @@ use serde_json::Value;
 use spinrate::engine::image::Frame;
 use spinrate::engine::track::LucasKanade;
 use spinrate::engine::{EngineError, Track, Tracker};
+use spinrate::service::backends::Backend;
+use spinrate::service::blobs::S3Location;
 use spinrate::service::{Components, Config, RunningService};
 use spinrate::synth::{SynthSpec, write_clip};
 
@@ -44,9 +50,70 @@ pub fn clip(dir: &Path, name: &str, rpm: f64, frames: usize) -> PathBuf {
     path
 }
 
+/// A fresh shared backend when the tests run against one (see the module documentation).
+pub fn shared_backend() -> Option<Backend> {
+    if std::env::var("SPINRATE_TEST_BACKEND").as_deref() != Ok("shared") {
+        return None;
+    }
+    let setting = |name: &str| {
+        std::env::var(name).unwrap_or_else(|_| {
+            panic!("SPINRATE_TEST_BACKEND=shared needs {name} (scripts/test-backends.sh start)")
+        })
+    };
+    let server_url = setting("SPINRATE_TEST_DATABASE_URL");
+    let unique = uuid::Uuid::now_v7().simple().to_string();
+    let database = format!("test_{unique}");
+    let create = format!("CREATE DATABASE {database}");
+    let (server, _) = server_url
+        .rsplit_once('/')
+        .expect("a database URL with a path");
+    let database_url = format!("{server}/{database}");
+    // The blocking client runs its own runtime: off the test's async threads.
+    std::thread::spawn(move || {
+        let mut client = postgres::Client::connect(&server_url, postgres::NoTls)?;
+        client.batch_execute(&create)
+    })
+    .join()
+    .expect("database creation does not panic")
+    .expect("a fresh test database");
+    Some(Backend::Shared {
+        database_url,
+        blobs: S3Location {
+            bucket: setting("SPINRATE_TEST_S3_BUCKET"),
+            prefix: format!("test-{unique}"),
+            endpoint: Some(setting("SPINRATE_TEST_S3_ENDPOINT")),
+            region: None,
+        },
+    })
+}
+
+/// The `spinrate serve`/`worker`/`keys` flags that select `backend`.
+pub fn backend_args(backend: &Backend) -> Vec<String> {
+    match backend {
+        Backend::Local => Vec::new(),
+        Backend::Shared {
+            database_url,
+            blobs,
+        } => {
+            let mut args = vec![
+                "--database-url".to_owned(),
+                database_url.clone(),
+                "--blob-store".to_owned(),
+                format!("s3://{}/{}", blobs.bucket, blobs.prefix),
+            ];
+            if let Some(endpoint) = &blobs.endpoint {
+                args.extend(["--s3-endpoint".to_owned(), endpoint.clone()]);
+            }
+            args
+        }
+    }
+}
+
 pub struct TestServer {
     pub service: Option<RunningService>,
     pub base: String,
+    /// The stores it uses: a restart on the same data directory needs the same ones.
+    pub backend: Backend,
     pub data_dir: DataFolder,
     pub client: reqwest::Client,
 }
@@ -93,7 +160,11 @@ impl TestServer {
         components: Components,
     ) -> Self {
         let mut config = Config::new(data_dir.path(), "127.0.0.1:0");
+        if let Some(backend) = shared_backend() {
+            config.backend = backend;
+        }
         configure(&mut config);
+        let backend = config.backend.clone();
         let service = spinrate::service::start(config, components)
             .await
             .expect("service starts");
@@ -101,6 +172,7 @@ impl TestServer {
         Self {
             service: Some(service),
             base,
+            backend,
             data_dir,
             client: client(),
         }
@@ -130,12 +202,23 @@ impl TestServer {
         }
     }
 
-    /// Files under the data directory's `tmp/` and `jobs/`.
-    pub fn stored_files(&self) -> Vec<PathBuf> {
+    /// What the server keeps of uploads: files under the data directory's `tmp/` and
+    /// `work/`, and the jobs the blob store holds objects of.
+    pub async fn stored_files(&self) -> Vec<PathBuf> {
         let mut files = Vec::new();
-        for sub in ["tmp", "jobs"] {
+        for sub in ["tmp", "work"] {
             collect_files(&self.data_dir.path().join(sub), &mut files);
         }
+        let blobs = self.service.as_ref().expect("running").state().blobs();
+        let stored = tokio::task::spawn_blocking(move || blobs.stored_jobs())
+            .await
+            .unwrap()
+            .expect("the blob store lists its jobs");
+        files.extend(
+            stored
+                .into_iter()
+                .map(|job| PathBuf::from(job.id.to_string())),
+        );
         files
     }
 }
