@@ -31,4 +31,5 @@ cargo test --release --locked
 # database and S3 prefix (tests/service_support), so both job stores and both blob stores
 # pass the same tests.
 SPINRATE_TEST_BACKEND=shared cargo test --release --locked \
-  --test service_http --test service_pictures --test service_limits --test service_warnings
+  --test service_http --test service_pictures --test service_limits --test service_warnings \
+  --test service_access --test service_restart

@@ -4,37 +4,68 @@
 
 mod service_support;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
 use reqwest::header::{AUTHORIZATION, HeaderMap, HeaderValue};
 use service_support::*;
 use spinrate::service::access::AuthMode;
+use spinrate::service::backends::Backend;
 use spinrate::service::{Components, Config};
 
-/// Runs `spinrate keys ARGS --data-dir DIR`; its stdout.
-fn keys(data_dir: &Path, args: &[&str]) -> String {
-    let output = Command::new(env!("CARGO_BIN_EXE_spinrate"))
-        .arg("keys")
-        .args(args)
-        .arg("--data-dir")
-        .arg(data_dir)
-        .output()
-        .expect("run spinrate keys");
-    assert!(
-        output.status.success(),
-        "spinrate keys {args:?}: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    String::from_utf8(output.stdout).unwrap()
+/// `spinrate keys` on a server's key store: its data directory, or its shared database.
+struct KeyCommand {
+    data_dir: PathBuf,
+    database_url: Option<String>,
 }
 
-/// A new key's token.
-fn create_key(data_dir: &Path, name: &str, extra: &[&str]) -> String {
-    let mut args = vec!["create", "--name", name];
-    args.extend_from_slice(extra);
-    keys(data_dir, &args).trim().to_owned()
+impl KeyCommand {
+    fn for_config(config: &Config) -> Self {
+        Self::new(&config.data_dir, &config.backend)
+    }
+
+    fn for_server(server: &TestServer) -> Self {
+        Self::new(server.data_dir.path(), &server.backend)
+    }
+
+    fn new(data_dir: &Path, backend: &Backend) -> Self {
+        let database_url = match backend {
+            Backend::Local => None,
+            Backend::Shared { database_url, .. } => Some(database_url.clone()),
+        };
+        Self {
+            data_dir: data_dir.to_owned(),
+            database_url,
+        }
+    }
+
+    /// Runs `spinrate keys ARGS`; its stdout.
+    fn run(&self, args: &[&str]) -> String {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_spinrate"));
+        command
+            .arg("keys")
+            .args(args)
+            .arg("--data-dir")
+            .arg(&self.data_dir);
+        if let Some(url) = &self.database_url {
+            command.args(["--database-url", url]);
+        }
+        let output = command.output().expect("run spinrate keys");
+        assert!(
+            output.status.success(),
+            "spinrate keys {args:?}: {}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        String::from_utf8(output.stdout).unwrap()
+    }
+
+    /// A new key's token.
+    fn create(&self, name: &str, extra: &[&str]) -> String {
+        let mut args = vec!["create", "--name", name];
+        args.extend_from_slice(extra);
+        self.run(&args).trim().to_owned()
+    }
 }
 
 fn client_with(token: &str) -> reqwest::Client {
@@ -53,14 +84,14 @@ fn client_with(token: &str) -> reqwest::Client {
 /// A keyed server whose data directory already holds the keys `make_keys` creates.
 async fn keyed_server(
     configure: impl FnOnce(&mut Config),
-    make_keys: impl FnOnce(&Path) -> Vec<String>,
+    make_keys: impl FnOnce(&KeyCommand) -> Vec<String>,
 ) -> (TestServer, Vec<String>) {
     let mut tokens = Vec::new();
     let server = TestServer::start(
         |config| {
             config.auth = AuthMode::Keys;
             configure(config);
-            tokens = make_keys(&config.data_dir);
+            tokens = make_keys(&KeyCommand::for_config(config));
         },
         Components::standard(),
     )
@@ -101,11 +132,11 @@ async fn status_of(response: reqwest::Response) -> (u16, String) {
 async fn each_key_sees_only_its_own_jobs_an_admin_sees_all_and_a_revoked_key_is_refused() {
     let (server, tokens) = keyed_server(
         |_| {},
-        |dir| {
+        |keys| {
             vec![
-                create_key(dir, "alice", &[]),
-                create_key(dir, "bob", &[]),
-                create_key(dir, "ops", &["--admin"]),
+                keys.create("alice", &[]),
+                keys.create("bob", &[]),
+                keys.create("ops", &["--admin"]),
             ]
         },
     )
@@ -191,11 +222,11 @@ async fn each_key_sees_only_its_own_jobs_an_admin_sees_all_and_a_revoked_key_is_
     }
 
     // Revoked while the server runs: refused from the next request on.
-    let revoked = keys(server.data_dir.path(), &["revoke", "bob"]);
+    let revoked = KeyCommand::for_server(&server).run(&["revoke", "bob"]);
     assert!(revoked.starts_with("revoked bob"), "{revoked}");
     let response = bob.get(server.url("/v1/jobs")).send().await.unwrap();
     assert_eq!(status_of(response).await, (401, "invalid_api_key".into()));
-    let listing = keys(server.data_dir.path(), &["list"]);
+    let listing = KeyCommand::for_server(&server).run(&["list"]);
     assert_eq!(listing.lines().count(), 1 + 3, "{listing}");
     assert!(!listing.contains(&tokens[0]), "tokens are never listed");
     server.shutdown().await;
@@ -205,10 +236,10 @@ async fn each_key_sees_only_its_own_jobs_an_admin_sees_all_and_a_revoked_key_is_
 async fn a_key_past_its_upload_rate_or_jobs_in_flight_gets_429_with_retry_after() {
     let (server, tokens) = keyed_server(
         |config| config.workers = 0,
-        |dir| {
+        |keys| {
             vec![
-                create_key(dir, "bursty", &["--uploads-per-minute", "2"]),
-                create_key(dir, "busy", &["--max-jobs-in-flight", "1"]),
+                keys.create("bursty", &["--uploads-per-minute", "2"]),
+                keys.create("busy", &["--max-jobs-in-flight", "1"]),
             ]
         },
     )
@@ -294,6 +325,7 @@ async fn state_changing_requests_from_another_sites_page_are_refused() {
 async fn a_keyed_server_without_any_key_refuses_to_start_and_says_how_to_make_one() {
     let data_dir = tempfile::tempdir().unwrap();
     let mut config = Config::new(data_dir.path(), "127.0.0.1:0");
+    config.backend = shared_backend().unwrap_or(Backend::Local);
     config.auth = AuthMode::Keys;
     let error = match spinrate::service::start(config, Components::standard()).await {
         Ok(_) => panic!("started without a key"),

@@ -5,7 +5,7 @@ mod service_support;
 
 use std::collections::BTreeSet;
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
@@ -30,7 +30,8 @@ struct ServerProcess {
 
 impl ServerProcess {
     /// Starts `spinrate serve` on port 0 and reads the address from its first stdout line.
-    fn spawn(data_dir: &Path, extra: &[&str]) -> Self {
+    fn spawn(fixture: &Fixture, extra: &[&str]) -> Self {
+        let data_dir = &fixture.data_dir;
         let log = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -39,6 +40,7 @@ impl ServerProcess {
         let mut child = Command::new(env!("CARGO_BIN_EXE_spinrate"))
             .args(SERVE_ARGS)
             .arg(data_dir)
+            .args(&fixture.backend)
             .args(extra)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -107,32 +109,53 @@ async fn all_jobs(client: &reqwest::Client, base: &str) -> Vec<Value> {
         .clone()
 }
 
-/// A temporary root (kept alive by the caller), its data directory, a 60 RPM clip and a client.
-fn fixture() -> (tempfile::TempDir, PathBuf, PathBuf, reqwest::Client) {
+/// A temporary root, its data directory, a 60 RPM clip, a client, and the flags of the
+/// stores every server of the test shares (none for SQLite in the data directory; a short
+/// lease with a shared store, so a killed server's job is taken back soon).
+struct Fixture {
+    _root: tempfile::TempDir,
+    data_dir: PathBuf,
+    clip: PathBuf,
+    client: reqwest::Client,
+    backend: Vec<String>,
+}
+
+fn fixture() -> Fixture {
     let root = tempfile::tempdir().unwrap();
     let data_dir = root.path().join("data");
     let clip = clip(root.path(), "spin.mp4", 60.0, 90);
-    (root, data_dir, clip, client())
+    let mut backend = Vec::new();
+    if let Some(shared) = shared_backend() {
+        backend = backend_args(&shared);
+        backend.extend(["--lease-secs".to_owned(), "2".to_owned()]);
+    }
+    Fixture {
+        _root: root,
+        data_dir,
+        clip,
+        client: client(),
+        backend,
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn kill_9_mid_job_then_restart_finishes_every_job_exactly_once() {
-    let (_root, data_dir, clip, client) = fixture();
+    let fx = fixture();
 
-    let server = ServerProcess::spawn(&data_dir, &["--workers", "1"]);
+    let server = ServerProcess::spawn(&fx, &["--workers", "1"]);
     let mut ids = Vec::new();
     for _ in 0..3 {
-        ids.push(submit(&client, &server.base, &clip).await);
+        ids.push(submit(&fx.client, &server.base, &fx.clip).await);
     }
-    wait_running(&client, &server.base, &ids[0], FINISH_LIMIT).await;
+    wait_running(&fx.client, &server.base, &ids[0], FINISH_LIMIT).await;
     let killed_at = timestamp_now();
     server.kill_9();
 
-    let server = ServerProcess::spawn(&data_dir, &["--workers", "1"]);
+    let server = ServerProcess::spawn(&fx, &["--workers", "1"]);
     for id in &ids {
-        wait_finished(&client, &server.base, id, FINISH_LIMIT).await;
+        wait_finished(&fx.client, &server.base, id, FINISH_LIMIT).await;
     }
-    let jobs = all_jobs(&client, &server.base).await;
+    let jobs = all_jobs(&fx.client, &server.base).await;
     let listed: BTreeSet<&str> = jobs.iter().map(|j| j["id"].as_str().unwrap()).collect();
     assert_eq!(
         listed,
@@ -156,7 +179,7 @@ async fn kill_9_mid_job_then_restart_finishes_every_job_exactly_once() {
         }
     }
     // The second process finished each remaining job once: no job was measured twice by it.
-    let metrics = metrics(&client, &server.base).await;
+    let metrics = metrics(&fx.client, &server.base).await;
     let expected = format!(
         "spinrate_jobs_finished_total{{status=\"succeeded\"}} {}",
         3 - finished_before_kill
@@ -166,53 +189,47 @@ async fn kill_9_mid_job_then_restart_finishes_every_job_exactly_once() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_lets_the_running_job_finish_and_leaves_queued_ones_for_the_next_start() {
-    let (_root, data_dir, clip, client) = fixture();
+    let fx = fixture();
 
-    let server = ServerProcess::spawn(
-        &data_dir,
-        &["--workers", "1", "--shutdown-grace-secs", "120"],
-    );
-    let running = submit(&client, &server.base, &clip).await;
-    let queued = submit(&client, &server.base, &clip).await;
-    wait_running(&client, &server.base, &running, FINISH_LIMIT).await;
+    let server = ServerProcess::spawn(&fx, &["--workers", "1", "--shutdown-grace-secs", "120"]);
+    let running = submit(&fx.client, &server.base, &fx.clip).await;
+    let queued = submit(&fx.client, &server.base, &fx.clip).await;
+    wait_running(&fx.client, &server.base, &running, FINISH_LIMIT).await;
     server.terminate(Duration::from_secs(150));
     let stopped_at = timestamp_now();
 
     // Ingest-only restart: look at the stored state without running anything.
-    let server = ServerProcess::spawn(&data_dir, &["--workers", "0"]);
-    let first = get_job(&client, &server.base, &running).await;
+    let server = ServerProcess::spawn(&fx, &["--workers", "0"]);
+    let first = get_job(&fx.client, &server.base, &running).await;
     assert_eq!(
         first["status"], "succeeded",
         "finished within the grace period: {first}"
     );
     assert_eq!(first["attempts"], 1);
     assert!(first["finished_at"].as_str().unwrap() <= stopped_at.as_str());
-    let second = get_job(&client, &server.base, &queued).await;
+    let second = get_job(&fx.client, &server.base, &queued).await;
     assert_eq!(second["status"], "queued", "{second}");
     assert_eq!(second["attempts"], 0);
     server.terminate(Duration::from_secs(30));
 
-    let server = ServerProcess::spawn(&data_dir, &["--workers", "1"]);
-    let second = wait_finished(&client, &server.base, &queued, FINISH_LIMIT).await;
+    let server = ServerProcess::spawn(&fx, &["--workers", "1"]);
+    let second = wait_finished(&fx.client, &server.base, &queued, FINISH_LIMIT).await;
     assert_eq!(second["status"], "succeeded", "{second}");
     assert_eq!(second["attempts"], 1);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_job_still_running_after_the_grace_period_runs_again_on_the_next_start() {
-    let (_root, data_dir, clip, client) = fixture();
+    let fx = fixture();
 
-    let server = ServerProcess::spawn(
-        &data_dir,
-        &["--workers", "1", "--shutdown-grace-secs", "0.01"],
-    );
-    let id = submit(&client, &server.base, &clip).await;
-    wait_running(&client, &server.base, &id, FINISH_LIMIT).await;
+    let server = ServerProcess::spawn(&fx, &["--workers", "1", "--shutdown-grace-secs", "0.01"]);
+    let id = submit(&fx.client, &server.base, &fx.clip).await;
+    wait_running(&fx.client, &server.base, &id, FINISH_LIMIT).await;
     server.terminate(Duration::from_secs(60));
     let stopped_at = timestamp_now();
 
-    let server = ServerProcess::spawn(&data_dir, &["--workers", "1"]);
-    let job = wait_finished(&client, &server.base, &id, FINISH_LIMIT).await;
+    let server = ServerProcess::spawn(&fx, &["--workers", "1"]);
+    let job = wait_finished(&fx.client, &server.base, &id, FINISH_LIMIT).await;
     assert_eq!(job["status"], "succeeded", "{job}");
     // Either the engine finished before it saw the stop request (one attempt, in the first
     // process), or it was stopped and measured again by the second.
@@ -226,15 +243,16 @@ async fn a_job_still_running_after_the_grace_period_runs_again_on_the_next_start
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_second_server_on_the_same_folder_exits_at_once_and_changes_nothing() {
-    let (_root, data_dir, clip, client) = fixture();
+    let fx = fixture();
 
-    let server = ServerProcess::spawn(&data_dir, &["--workers", "1"]);
-    let running = submit(&client, &server.base, &clip).await;
-    wait_running(&client, &server.base, &running, FINISH_LIMIT).await;
+    let server = ServerProcess::spawn(&fx, &["--workers", "1"]);
+    let running = submit(&fx.client, &server.base, &fx.clip).await;
+    wait_running(&fx.client, &server.base, &running, FINISH_LIMIT).await;
 
     let second = Command::new(env!("CARGO_BIN_EXE_spinrate"))
         .args(SERVE_ARGS)
-        .arg(&data_dir)
+        .arg(&fx.data_dir)
+        .args(&fx.backend)
         .stdin(Stdio::null())
         .output()
         .expect("run a second spinrate serve");
@@ -247,21 +265,22 @@ async fn a_second_server_on_the_same_folder_exits_at_once_and_changes_nothing() 
     assert!(second.stdout.is_empty(), "it never listened");
 
     // The live instance's running job was not put back in the queue: it finishes, once.
-    let job = wait_finished(&client, &server.base, &running, FINISH_LIMIT).await;
+    let job = wait_finished(&fx.client, &server.base, &running, FINISH_LIMIT).await;
     assert_eq!(job["status"], "succeeded", "{job}");
     assert_eq!(job["attempts"], 1, "{job}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_full_log_destination_drops_lines_and_the_service_keeps_working() {
-    let (_root, data_dir, clip, client) = fixture();
+    let fx = fixture();
     let dev_full = std::fs::OpenOptions::new()
         .write(true)
         .open("/dev/full")
         .expect("/dev/full");
     let mut child = Command::new(env!("CARGO_BIN_EXE_spinrate"))
         .args(SERVE_ARGS)
-        .arg(&data_dir)
+        .arg(&fx.data_dir)
+        .args(&fx.backend)
         .args(["--workers", "1"])
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -278,12 +297,17 @@ async fn a_full_log_destination_drops_lines_and_the_service_keeps_working() {
             .strip_prefix("listening on ")
             .unwrap_or_else(|| panic!("it did not start: {line:?}"))
     );
-    let id = submit(&client, &base, &clip).await;
-    let job = wait_finished(&client, &base, &id, FINISH_LIMIT).await;
+    let id = submit(&fx.client, &base, &fx.clip).await;
+    let job = wait_finished(&fx.client, &base, &id, FINISH_LIMIT).await;
     assert_eq!(job["status"], "succeeded", "{job}");
-    let ready = client.get(format!("{base}/readyz")).send().await.unwrap();
+    let ready = fx
+        .client
+        .get(format!("{base}/readyz"))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(ready.status(), 200);
-    let metrics = metrics(&client, &base).await;
+    let metrics = metrics(&fx.client, &base).await;
     let dropped: u64 = metrics
         .lines()
         .find_map(|l| l.strip_prefix("spinrate_log_lines_dropped_total "))
