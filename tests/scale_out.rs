@@ -415,6 +415,69 @@ async fn send(
     accepted.insert(id, clip.rpm);
 }
 
+/// The flags every process of one test's deployment shares; each process gets its own scratch
+/// folder under `root`.
+struct Deployment<'a> {
+    root: &'a Path,
+    database_url: &'a str,
+    blob_store: &'a str,
+    s3_endpoint: &'a str,
+}
+
+impl Deployment<'_> {
+    fn backend_args(&self, data_dir: &str) -> Vec<String> {
+        let data_dir = self.root.join(data_dir);
+        [
+            "--data-dir",
+            data_dir.to_str().unwrap(),
+            "--database-url",
+            self.database_url,
+            "--blob-store",
+            self.blob_store,
+            "--s3-endpoint",
+            self.s3_endpoint,
+            "--s3-region",
+            "us-east-1",
+            "--lease-secs",
+            LEASE_SECS,
+            "--orphan-grace-secs",
+            ORPHAN_GRACE_SECS,
+            "--log-format",
+            "json",
+        ]
+        .into_iter()
+        .map(str::to_owned)
+        .collect()
+    }
+
+    /// An API-only `spinrate serve` on a free loopback port.
+    fn serve_args(&self, data_dir: &str) -> Vec<String> {
+        let mut args: Vec<String> = [
+            "serve",
+            "--workers",
+            "0",
+            "--no-auth",
+            "--listen",
+            "127.0.0.1:0",
+        ]
+        .into_iter()
+        .map(str::to_owned)
+        .collect();
+        args.extend(self.backend_args(data_dir));
+        args
+    }
+
+    /// A `spinrate worker` with one worker thread.
+    fn worker_args(&self, data_dir: &str) -> Vec<String> {
+        let mut args: Vec<String> = ["worker", "--workers", "1"]
+            .into_iter()
+            .map(str::to_owned)
+            .collect();
+        args.extend(self.backend_args(data_dir));
+        args
+    }
+}
+
 async fn status_of(client: &reqwest::Client, base: &str, id: &str) -> String {
     get_job(client, base, id).await["status"]
         .as_str()
@@ -457,53 +520,16 @@ async fn two_apis_and_three_workers_lose_nothing_when_a_worker_and_an_api_are_ki
         .unwrap()
     };
 
-    let backend_args = |data_dir: &str| -> Vec<String> {
-        let data_dir = root.path().join(data_dir);
-        [
-            "--data-dir",
-            data_dir.to_str().unwrap(),
-            "--database-url",
-            database.url.as_str(),
-            "--blob-store",
-            blob_store.as_str(),
-            "--s3-endpoint",
-            backends.s3_endpoint.as_str(),
-            "--s3-region",
-            "us-east-1",
-            "--lease-secs",
-            LEASE_SECS,
-            "--orphan-grace-secs",
-            ORPHAN_GRACE_SECS,
-            "--log-format",
-            "json",
-        ]
-        .into_iter()
-        .map(str::to_owned)
-        .collect()
+    let deployment = Deployment {
+        root: root.path(),
+        database_url: &database.url,
+        blob_store: &blob_store,
+        s3_endpoint: &backends.s3_endpoint,
     };
-    let serve_args = |data_dir: &str| -> Vec<String> {
-        let mut args: Vec<String> = [
-            "serve",
-            "--workers",
-            "0",
-            "--no-auth",
-            "--listen",
-            "127.0.0.1:0",
-        ]
-        .into_iter()
-        .map(str::to_owned)
-        .collect();
-        args.extend(backend_args(data_dir));
-        args
-    };
-    let worker_args = |data_dir: &str| -> Vec<String> {
-        let mut args: Vec<String> = ["worker", "--workers", "1"]
-            .into_iter()
-            .map(str::to_owned)
-            .collect();
-        args.extend(backend_args(data_dir));
-        args
-    };
+    let (serve_args, worker_args) = (
+        |name: &str| deployment.serve_args(name),
+        |name: &str| deployment.worker_args(name),
+    );
 
     let mut processes = Processes::default();
     // The first API applies the schema; the others start against a ready database.
@@ -804,6 +830,83 @@ async fn two_apis_and_three_workers_lose_nothing_when_a_worker_and_an_api_are_ki
     }
     drop(processes);
     drop(database);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cancel_through_one_process_stops_the_measurement_in_another() {
+    let Some(backends) = Backends::from_env() else {
+        eprintln!("scale_out: skipped: SPINRATE_TEST_DATABASE_URL is not set");
+        return;
+    };
+    let root = tempfile::tempdir().unwrap();
+    let token = unique_token();
+    let database = TestDatabase::create(&backends, &token);
+    let blob_store = format!("s3://{}/cancel-{token}", backends.bucket);
+    let deployment = Deployment {
+        root: root.path(),
+        database_url: &database.url,
+        blob_store: &blob_store,
+        s3_endpoint: &backends.s3_endpoint,
+    };
+    // 15 s of a big picture: long enough to be still measuring when the cancel arrives.
+    let path = root.path().join("long.mp4");
+    let spec = SynthSpec {
+        rpm: 45.0,
+        fps: 30.0,
+        frames: 450,
+        width: 1280,
+        height: 1280,
+        ..SynthSpec::default()
+    };
+    let written = path.clone();
+    tokio::task::spawn_blocking(move || write_clip(&spec, &written).expect("synthetic clip"))
+        .await
+        .unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+
+    let mut processes = Processes::default();
+    let (_, line) = processes.spawn(root.path(), "api", &deployment.serve_args("api"));
+    let api = base_from(&line);
+    let (worker, _) = processes.spawn(root.path(), "worker", &deployment.worker_args("worker"));
+    let client = client();
+    let response = upload_bytes(&client, &api, bytes, "long.mp4", None, None).await;
+    assert_eq!(response.status(), 202);
+    let id = response.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let started = Instant::now();
+    while status_of(&client, &api, &id).await != "running" {
+        assert!(started.elapsed() < FINISH_LIMIT, "the job never started");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let canceled = client
+        .post(format!("{api}/v1/jobs/{id}/cancel"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(
+        canceled.status(),
+        202,
+        "a running job's cancel is a request"
+    );
+    // The worker hears of it at its next lease renewal (a third of the lease).
+    let requested = Instant::now();
+    let job = loop {
+        let job = get_job(&client, &api, &id).await;
+        if job["status"] != "running" {
+            break job;
+        }
+        assert!(
+            requested.elapsed() < Duration::from_secs(20),
+            "still running: {job}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert_eq!(job["status"], "canceled", "{job}");
+    assert_eq!(job["attempts"], 1, "{job}");
+    let log = processes.log(worker);
+    assert!(log.contains("cancel requested"), "the worker's log: {log}");
 }
 
 #[test]
