@@ -478,6 +478,22 @@ impl Deployment<'_> {
     }
 }
 
+/// Uploads the clips of `uploads` (by [`clip_for`]), taking turns among `bases`.
+async fn send_each(
+    client: &reqwest::Client,
+    bases: &[&str],
+    clips: &[TestClip],
+    uploads: std::ops::Range<usize>,
+    accepted: &mut BTreeMap<String, f64>,
+    slow_jobs: &mut BTreeSet<String>,
+) {
+    for i in uploads {
+        let base = bases[i % bases.len()];
+        send(client, base, clip_for(clips, i), accepted, slow_jobs).await;
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
 async fn status_of(client: &reqwest::Client, base: &str, id: &str) -> String {
     get_job(client, base, id).await["status"]
         .as_str()
@@ -557,18 +573,8 @@ async fn two_apis_and_three_workers_lose_nothing_when_a_worker_and_an_api_are_ki
     let mut slow_jobs: BTreeSet<String> = BTreeSet::new();
 
     // Phase 1: a third of the uploads, alternating between the two APIs.
-    for i in 0..10 {
-        let base = if i % 2 == 0 { &api_a } else { &api_b };
-        send(
-            &client,
-            base,
-            clip_for(&clips, i),
-            &mut accepted,
-            &mut slow_jobs,
-        )
-        .await;
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    let both = [api_a.as_str(), api_b.as_str()];
+    send_each(&client, &both, &clips, 0..10, &mut accepted, &mut slow_jobs).await;
 
     // Kill a worker in the middle of a job, once at least one job has succeeded: the one
     // whose log shows it measuring a job the API reports running (a slow one if possible).
@@ -625,18 +631,15 @@ async fn two_apis_and_three_workers_lose_nothing_when_a_worker_and_an_api_are_ki
     };
 
     // Phase 2: more uploads to both while the killed worker's lease runs out.
-    for i in 10..16 {
-        let base = if i % 2 == 0 { &api_a } else { &api_b };
-        send(
-            &client,
-            base,
-            clip_for(&clips, i),
-            &mut accepted,
-            &mut slow_jobs,
-        )
-        .await;
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    send_each(
+        &client,
+        &both,
+        &clips,
+        10..16,
+        &mut accepted,
+        &mut slow_jobs,
+    )
+    .await;
 
     // Kill API B in the middle of an upload: half the clip is sent, then the body stalls.
     // Nothing else is in flight to B, so every upload it acknowledged is in `accepted`.
@@ -694,17 +697,16 @@ async fn two_apis_and_three_workers_lose_nothing_when_a_worker_and_an_api_are_ki
     }
 
     // Phase 3: the rest, to the surviving API.
-    for i in 16..UPLOADS {
-        send(
-            &client,
-            &api_a,
-            clip_for(&clips, i),
-            &mut accepted,
-            &mut slow_jobs,
-        )
-        .await;
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    let survivor = [api_a.as_str()];
+    send_each(
+        &client,
+        &survivor,
+        &clips,
+        16..UPLOADS,
+        &mut accepted,
+        &mut slow_jobs,
+    )
+    .await;
     assert_eq!(accepted.len(), UPLOADS);
 
     // Every acknowledged job finishes.

@@ -59,8 +59,9 @@ pub struct ServeArgs {
     #[arg(long, env = "SPINRATE_SHUTDOWN_GRACE_SECS", default_value_t = DEFAULT_SHUTDOWN_GRACE_SECS)]
     pub shutdown_grace_secs: f64,
 
-    /// Starts a job may have: one found still running at start-up after this many (the service
-    /// stopped or crashed during each) fails with `retries_exhausted` instead of running again.
+    /// Starts a job may have: one abandoned after this many (its process stopped or crashed
+    /// during each, found at start-up or by its lapsed lease) fails with `retries_exhausted`
+    /// instead of running again.
     #[arg(long, env = "SPINRATE_MAX_ATTEMPTS", default_value_t = 3)]
     pub max_attempts: u32,
 
