@@ -533,6 +533,27 @@ fn with_the_exposure_time_motion_blur_picks_a_fans_speed_past_the_sampling_limit
 }
 
 #[test]
+fn the_blur_is_read_when_the_window_holds_a_whole_turn_every_four_frames() {
+    // The same fan over 1.5 s: the window's 64 frames, sampled every 4th, would all show the
+    // fan at one orientation (90°/frame × 4 = 360°), so no blur was read and 300 RPM came out
+    // `ok` despite the exposure time.
+    let spec = SynthSpec {
+        exposure_frac: 0.5,
+        ..rotor(fan(3, BladeWidth::Normal, false, false), 900.0, 60.0, 90)
+    };
+    let timed = measure(
+        &spec,
+        &MeasureOptions {
+            exposure_s: Some(0.5 / 60.0),
+            ..MeasureOptions::default()
+        },
+    );
+    assert_eq!(timed.status, Status::Ok, "{timed:?}");
+    assert_eq!(timed.decided_by, Some(DecidedBy::MotionBlur));
+    assert!(relative_error(&timed, 900.0) < 0.002, "{timed:?}");
+}
+
+#[test]
 fn a_sharp_card_in_4k_is_not_taken_for_a_blurred_fast_one() {
     // 3 RPM at a 25° view, filmed in 4K: scaled down 12 times, its texture reads as a weak
     // blur, which must not displace the slow speed the frames show.

@@ -115,12 +115,39 @@ pub fn motion_blur(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Option<M
     })
 }
 
-/// Frames spread evenly over those passed, at most [`MAX_FRAMES`].
+/// Frames spread over those passed, at most [`MAX_FRAMES`]: see [`spread_indices`].
 fn spread(frames: &[Frame]) -> Vec<&Frame> {
-    let count = frames.len().min(MAX_FRAMES);
-    (0..count)
-        .map(|i| &frames[i * frames.len() / count])
+    spread_indices(frames.len(), MAX_FRAMES)
+        .into_iter()
+        .map(|i| &frames[i])
         .collect()
+}
+
+/// At most `count` of `len` frame indices, spread over them with gaps of g and g + 1 frames
+/// in turn (consecutive frames when there are too few for gaps).
+///
+/// One fixed gap g would sample an object turning a whole number of folds every g frames at
+/// the same orientation in every sampled frame (a 3-blade fan at 90° a frame, every 4th
+/// frame): every harmonic would look static and the blur unmeasurable. g and g + 1 have no
+/// common divisor, so only a turn of whole folds per frame — which the frames do not show as
+/// motion at all — looks the same across both gaps.
+fn spread_indices(len: usize, count: usize) -> Vec<usize> {
+    let count = len.min(count);
+    let gaps = count.saturating_sub(1);
+    let long_gaps = gaps / 2;
+    let g = (len.saturating_sub(1) - long_gaps)
+        .checked_div(gaps)
+        .unwrap_or(0);
+    if g == 0 {
+        return (0..count).collect();
+    }
+    let mut at = 0;
+    let mut out = vec![0];
+    for i in 0..gaps {
+        at += g + i % 2;
+        out.push(at);
+    }
+    out
 }
 
 /// Each ring's power spectrum over the spread frames; rings off the picture are left out.
@@ -346,6 +373,26 @@ mod tests {
             (blur.arc_deg - truth).abs() <= 0.25 * truth,
             "true {truth:.1}°: {blur:?}"
         );
+    }
+
+    #[test]
+    fn sampled_frames_are_never_in_step_with_a_turn() {
+        // 64 frames: gaps of 3 and 4 frames, within the frames.
+        let picked = spread_indices(64, 16);
+        assert_eq!(picked.len(), 16);
+        assert!(picked.windows(2).all(|w| [3, 4].contains(&(w[1] - w[0]))));
+        assert!(*picked.last().unwrap() < 64);
+        // A 3-blade fan at 90° a frame (a turn every 4 frames) is seen at all four of its
+        // orientations within a fold (0°, 30°, 60°, 90°), not at one.
+        let mut orientations: Vec<usize> = picked.iter().map(|i| (i * 90) % 120).collect();
+        orientations.sort();
+        orientations.dedup();
+        assert_eq!(orientations, [0, 30, 60, 90]);
+        // Few frames: every one of them.
+        assert_eq!(spread_indices(10, 16), (0..10).collect::<Vec<_>>());
+        assert_eq!(spread_indices(20, 16), (0..16).collect::<Vec<_>>());
+        assert_eq!(spread_indices(1, 16), [0]);
+        assert!(spread_indices(0, 16).is_empty());
     }
 
     #[test]
