@@ -67,6 +67,7 @@ pub(super) fn decode_pass(
         plan: None,
         sink,
         previous_gray: None,
+        previous_taken: false,
         pixel_duplicates: 0,
         preview: None,
     };
@@ -234,9 +235,10 @@ struct Converter<'a> {
     rotation: u32,
     plan: Option<Plan>,
     sink: &'a mut dyn FrameSink,
-    /// Grey plane of the frame just before, when it was converted: only consecutive frames
-    /// are compared for repeats.
+    /// Grey plane of the last frame converted, and whether that was the frame just before:
+    /// only consecutive frames are compared for repeats.
     previous_gray: Option<Plane>,
+    previous_taken: bool,
     pixel_duplicates: usize,
     preview: Option<PreviewImage>,
 }
@@ -258,7 +260,7 @@ impl Converter<'_> {
             Want::Skip
         };
         if want != Want::Take {
-            self.previous_gray = None;
+            self.previous_taken = false;
             return Ok(want);
         }
         let plan = self
@@ -266,15 +268,20 @@ impl Converter<'_> {
             .as_mut()
             .expect("the plan is made from the first frame");
         let frame = plan.convert(&mut decoded.picture, decoded.t_s)?;
+        let previous = self.previous_gray.as_ref().filter(|_| self.previous_taken);
         if !decoded.same_time
-            && self
-                .previous_gray
-                .as_ref()
-                .is_some_and(|prev| prev.mean_abs_diff(&frame.gray) < REPEAT_MEAN_ABS_DIFF)
+            && previous.is_some_and(|prev| prev.mean_abs_diff(&frame.gray) < REPEAT_MEAN_ABS_DIFF)
         {
             self.pixel_duplicates += 1;
         }
-        self.previous_gray = Some(frame.gray.clone());
+        // Copied into the same buffer each frame: a fresh copy would fault in new pages.
+        match &mut self.previous_gray {
+            Some(prev) if prev.data.len() == frame.gray.data.len() => {
+                prev.data.copy_from_slice(&frame.gray.data);
+            }
+            _ => self.previous_gray = Some(frame.gray.clone()),
+        }
+        self.previous_taken = true;
         if self.preview.is_none() {
             self.preview = Some(plan.preview());
         }
