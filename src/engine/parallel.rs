@@ -9,8 +9,8 @@ pub fn threads() -> usize {
     rayon::current_num_threads()
 }
 
-/// `f` of every item, in order.
-pub fn map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync + Send) -> Vec<R> {
+/// `f` of every item, in order (results may borrow from the items).
+pub fn map<'a, T: Sync, R: Send>(items: &'a [T], f: impl Fn(&'a T) -> R + Sync + Send) -> Vec<R> {
     items.par_iter().map(f).collect()
 }
 

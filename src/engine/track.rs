@@ -3,6 +3,8 @@
 //! Trackers sit behind [`Tracker`] so a learned flow model can replace the built-in
 //! pyramidal Lucas–Kanade tracker.
 
+use std::borrow::Cow;
+
 use super::error::EngineError;
 use super::image::Frame;
 
@@ -58,16 +60,17 @@ impl Default for LucasKanade {
     }
 }
 
-/// One frame's pyramid with its gradients, built once and used by every point.
-struct Level {
-    image: Plane,
+/// One frame's pyramid with its gradients, built once and used by every point. The full-size
+/// level is the frame's own grey plane, borrowed: a copy per frame costs memory and time.
+struct Level<'a> {
+    image: Cow<'a, Plane>,
     grad_x: Plane,
     grad_y: Plane,
 }
 
-fn build_pyramid(gray: &Plane, levels: usize) -> Vec<Level> {
+fn build_pyramid(gray: &Plane, levels: usize) -> Vec<Level<'_>> {
     let mut out = Vec::with_capacity(levels);
-    let mut image = gray.clone();
+    let mut image = Cow::Borrowed(gray);
     for level in 0..levels {
         let (grad_x, grad_y) = gradients(&image);
         let next =
@@ -78,36 +81,40 @@ fn build_pyramid(gray: &Plane, levels: usize) -> Vec<Level> {
             grad_y,
         });
         match next {
-            Some(smaller) => image = smaller,
+            Some(smaller) => image = Cow::Owned(smaller),
             None => break,
         }
     }
     out
 }
 
-/// Scharr derivatives (divided by 32 so they are per pixel).
+/// Scharr derivatives (divided by 32 so they are per pixel), pixels beyond the border taken
+/// as the border's. Rows are walked as slices with the neighbours' indices clamped, rather
+/// than each sample clamped through a closure: the same sums, a good deal faster.
 fn gradients(image: &Plane) -> (Plane, Plane) {
     let (w, h) = (image.width, image.height);
-    let at = |x: isize, y: isize| {
-        let x = x.clamp(0, w as isize - 1) as usize;
-        let y = y.clamp(0, h as isize - 1) as usize;
-        image.get(x, y)
+    let (mut gx, mut gy) = (Vec::with_capacity(w * h), Vec::with_capacity(w * h));
+    let row = |y: usize| &image.data[y * w..(y + 1) * w];
+    for y in 0..h {
+        let (up, here, down) = (row(y.saturating_sub(1)), row(y), row((y + 1).min(h - 1)));
+        for x in 0..w {
+            let (l, r) = (x.saturating_sub(1), (x + 1).min(w - 1));
+            gx.push(
+                (3.0 * (up[r] - up[l]) + 10.0 * (here[r] - here[l]) + 3.0 * (down[r] - down[l]))
+                    / 32.0,
+            );
+            gy.push(
+                (3.0 * (down[l] - up[l]) + 10.0 * (down[x] - up[x]) + 3.0 * (down[r] - up[r]))
+                    / 32.0,
+            );
+        }
+    }
+    let plane = |data| Plane {
+        width: w,
+        height: h,
+        data,
     };
-    let gx = Plane::from_fn(w, h, |x, y| {
-        let (x, y) = (x as isize, y as isize);
-        (3.0 * (at(x + 1, y - 1) - at(x - 1, y - 1))
-            + 10.0 * (at(x + 1, y) - at(x - 1, y))
-            + 3.0 * (at(x + 1, y + 1) - at(x - 1, y + 1)))
-            / 32.0
-    });
-    let gy = Plane::from_fn(w, h, |x, y| {
-        let (x, y) = (x as isize, y as isize);
-        (3.0 * (at(x - 1, y + 1) - at(x - 1, y - 1))
-            + 10.0 * (at(x, y + 1) - at(x, y - 1))
-            + 3.0 * (at(x + 1, y + 1) - at(x + 1, y - 1)))
-            / 32.0
-    });
-    (gx, gy)
+    (plane(gx), plane(gy))
 }
 
 impl LucasKanade {
