@@ -36,6 +36,7 @@
 mod convert;
 mod demux;
 mod pass;
+mod scaler;
 mod source;
 mod timeline;
 
