@@ -210,34 +210,51 @@ impl LucasKanade {
         inside.then_some(result)
     }
 
-    /// One query point followed through every frame, lost for good at the first failed
+    /// A point followed from one frame's pyramid to the next, or `None` when it fails the
     /// forward–backward check.
-    fn track_query(&self, pyramids: &[Vec<Level>], start: (f64, f64)) -> Track {
-        let mut positions = Vec::with_capacity(pyramids.len());
-        positions.push(Some(start));
-        let mut current = Some(start);
-        for pair in pyramids.windows(2) {
-            current = current.and_then(|p| {
-                let forward = self.track_point(&pair[0], &pair[1], p, p)?;
-                let back = self.track_point(&pair[1], &pair[0], forward, p)?;
-                let miss = (back.0 - p.0).hypot(back.1 - p.1);
-                (miss <= self.forward_backward_px).then_some(forward)
-            });
-            positions.push(current);
-        }
-        Track { positions }
+    fn step(&self, from: &[Level], to: &[Level], p: (f64, f64)) -> Option<(f64, f64)> {
+        let forward = self.track_point(from, to, p, p)?;
+        let back = self.track_point(to, from, forward, p)?;
+        let miss = (back.0 - p.0).hypot(back.1 - p.1);
+        (miss <= self.forward_backward_px).then_some(forward)
     }
 }
+
+/// Frames whose pyramids are built at once (in parallel) and dropped once every point has
+/// been followed through them: memory for a batch, not for the whole window (a pyramid with
+/// its gradients is about as big as its frame).
+const PYRAMID_BATCH: usize = 8;
 
 impl Tracker for LucasKanade {
     fn name(&self) -> String {
         "lucas-kanade".to_string()
     }
 
+    /// Frame after frame, every point one step on (points are independent: split over the
+    /// cores); a point is lost for good at its first failed step.
     fn track(&self, frames: &[Frame], queries: &[(f64, f64)]) -> Result<Vec<Track>, EngineError> {
-        let pyramids = super::parallel::map(frames, |f| build_pyramid(&f.gray, self.levels));
-        // Points are independent: split them over the available cores.
-        let tracks = super::parallel::map(queries, |&start| self.track_query(&pyramids, start));
+        let mut tracks: Vec<Track> = queries
+            .iter()
+            .map(|&start| Track {
+                positions: vec![Some(start)],
+            })
+            .collect();
+        let mut current: Vec<Option<(f64, f64)>> = queries.iter().copied().map(Some).collect();
+        let mut previous: Option<Vec<Level>> = None;
+        for batch in frames.chunks(PYRAMID_BATCH) {
+            let pyramids = super::parallel::map(batch, |f| build_pyramid(&f.gray, self.levels));
+            for pyramid in pyramids {
+                if let Some(from) = &previous {
+                    current = super::parallel::map(&current, |p| {
+                        p.and_then(|p| self.step(from, &pyramid, p))
+                    });
+                    for (track, position) in tracks.iter_mut().zip(&current) {
+                        track.positions.push(*position);
+                    }
+                }
+                previous = Some(pyramid);
+            }
+        }
         Ok(tracks)
     }
 }
