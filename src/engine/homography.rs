@@ -233,6 +233,14 @@ fn ransac_homography(from: &[(f64, f64)], to: &[(f64, f64)]) -> Option<(Matrix3<
     (refined.iter().filter(|i| **i).count() >= MIN_INLIERS).then_some((h, refined))
 }
 
+/// The frame pairs `lag` apart that are measured: at most [`PAIRS_PER_LAG`], spread evenly.
+fn lag_pairs(frames: usize, lag: usize) -> impl Iterator<Item = (usize, usize)> {
+    let stride = (frames - lag).div_ceil(PAIRS_PER_LAG);
+    (0..frames - lag)
+        .step_by(stride)
+        .map(move |from| (from, from + lag))
+}
+
 /// The mean rate over `tracks` (each with one entry per frame at `times`): rotations of frame
 /// pairs at several lags, unwrapped against a running prediction, solved into per-frame
 /// angles and fitted against the timestamps. `None` when too few pairs could be measured.
@@ -261,9 +269,23 @@ pub fn plane_rotation(tracks: &[Track], times: &[f64]) -> Option<PlaneRotation> 
             .unzip();
         pair_rotation(&a, &b)
     };
-    // A first rate from consecutive frames, then ever longer lags unwrapped against it.
+    // Every pair is measured up front, in parallel: each RANSAC is independent of the others
+    // and of the rate they are unwrapped against below, and it is the stage's whole cost.
+    let consecutive: Vec<(usize, usize)> = (0..frames - 1).map(|i| (i, i + 1)).collect();
+    let longer: Vec<(usize, usize)> = LAGS
+        .iter()
+        .copied()
+        .filter(|&lag| lag > 1 && lag < frames)
+        .flat_map(|lag| lag_pairs(frames, lag))
+        .collect();
+    let measured = |pairs: &[(usize, usize)]| {
+        super::parallel::map(pairs, |&(from, to)| ((from, to), measure(from, to)))
+    };
     let consecutive: Vec<Option<(f64, usize)>> =
-        (0..frames - 1).map(|i| measure(i, i + 1)).collect();
+        measured(&consecutive).into_iter().map(|(_, m)| m).collect();
+    let longer: std::collections::HashMap<(usize, usize), Option<(f64, usize)>> =
+        measured(&longer).into_iter().collect();
+    // A first rate from consecutive frames, then ever longer lags unwrapped against it.
     let step_rates: Vec<f64> = consecutive
         .iter()
         .enumerate()
@@ -276,13 +298,11 @@ pub fn plane_rotation(tracks: &[Track], times: &[f64]) -> Option<PlaneRotation> 
     let mut pairs = Vec::new();
     for lag in LAGS.iter().copied().filter(|&lag| lag < frames) {
         let mut lag_rates = Vec::new();
-        let stride = (frames - lag).div_ceil(PAIRS_PER_LAG);
-        for from in (0..frames - lag).step_by(stride) {
-            let to = from + lag;
+        for (from, to) in lag_pairs(frames, lag) {
             let measured = if lag == 1 {
                 consecutive[from]
             } else {
-                measure(from, to)
+                longer[&(from, to)]
             };
             let Some((angle, inliers)) = measured else {
                 continue;
