@@ -2,12 +2,11 @@
 
 use std::ffi::c_int;
 
+use ffmpeg::software::scaling;
 use ffmpeg::util::format::Pixel;
 use ffmpeg::{color, ffi, frame};
 use ffmpeg_next as ffmpeg;
-use rayon::prelude::*;
 
-use super::scaler::Scaler;
 use super::source::display_size;
 use super::{DecodeRequest, PreviewImage, no_frame_error};
 use crate::engine::error::EngineError;
@@ -89,8 +88,7 @@ fn coded_to_display(rect: Rect, rotation: u32, coded_w: u32, coded_h: u32) -> Re
 }
 
 /// How decoded pictures become working frames: crop (in coded pixels), scale to RGB24 with
-/// swscale's area filter (on its slice threads), turn upright, split into luma and opponent
-/// colour.
+/// swscale's area filter, turn upright, split into luma and opponent colour.
 pub(super) struct Plan {
     /// Full decoded picture: size and format every frame must keep.
     pub(super) source_size: (u32, u32),
@@ -98,7 +96,7 @@ pub(super) struct Plan {
     /// Crop in coded pixels, its corner aligned to the chroma grid.
     crop: Rect,
     rotation: u32,
-    scaler: Scaler,
+    scaler: scaling::Context,
     rgb: frame::Video,
     pub(super) scale: f64,
     pub(super) origin: (f64, f64),
@@ -145,15 +143,18 @@ impl Plan {
         let scale = (request.max_working_side as f64 / longer).min(1.0);
         let out_w = ((crop.width() as f64 * scale).round() as u32).max(1);
         let out_h = ((crop.height() as f64 * scale).round() as u32).max(1);
-        let mut scaler = Scaler::area(
+        let mut scaler = scaling::Context::get(
             format,
-            (crop.width(), crop.height()),
+            crop.width(),
+            crop.height(),
             Pixel::RGB24,
-            (out_w, out_h),
+            out_w,
+            out_h,
+            scaling::Flags::AREA,
         )
-        .ok_or_else(|| {
+        .map_err(|error| {
             EngineError::UnsupportedCodec(format!(
-                "pixel format {} cannot be converted",
+                "pixel format {} cannot be converted ({error})",
                 pixel_name(format)
             ))
         })?;
@@ -211,23 +212,23 @@ impl Plan {
                 )));
             }
         }
-        let status = self.scaler.run(decoded, &mut self.rgb);
-        if status < 0 {
-            return Err(EngineError::CorruptVideo(format!(
-                "cannot convert a frame ({})",
-                ffmpeg::Error::from(status)
-            )));
-        }
+        self.scaler.run(decoded, &mut self.rgb).map_err(|error| {
+            EngineError::CorruptVideo(format!("cannot convert a frame ({error})"))
+        })?;
         Ok(self.planes(t_s))
     }
 
-    /// How the RGB buffer's rows are walked to read it upright.
-    fn walk(&self) -> RowWalk {
-        RowWalk {
-            stride: self.rgb.stride(0) as isize,
-            width: self.rgb.width() as isize,
-            height: self.rgb.height() as isize,
-            rotation: self.rotation,
+    /// Where display pixel `(0, y)` of the working picture is in the RGB buffer, and the step to
+    /// `(1, y)`, in bytes. Turning the picture upright is just a different walk over the rows.
+    fn display_row_walk(&self, y: usize) -> (isize, isize) {
+        let stride = self.rgb.stride(0) as isize;
+        let (w, h) = (self.rgb.width() as isize, self.rgb.height() as isize);
+        let y = y as isize;
+        match self.rotation {
+            90 => ((h - 1) * stride + 3 * y, -stride),
+            180 => ((h - 1 - y) * stride + 3 * (w - 1), -3),
+            270 => (3 * (w - 1 - y), stride),
+            _ => (y * stride, 3),
         }
     }
 
@@ -238,22 +239,47 @@ impl Plan {
 
     /// Luma Y = 0.299 R + 0.587 G + 0.114 B and the opponent pair (B − Y, R − Y), all on the
     /// 0..255 scale. Inverse: R = Y + (R − Y), B = Y + (B − Y), G = (Y − 0.299 R − 0.114 B) / 0.587.
-    /// Rows are split on the shared pool: this runs on the thread every decoded frame waits
-    /// for, and writing the fresh planes (page faults included) is most of its cost.
     fn planes(&self, t_s: f64) -> Frame {
         let (width, height) = self.display_dims();
-        let (data, walk) = (self.rgb.data(0), self.walk());
+        let data = self.rgb.data(0);
         let mut gray = vec![0.0f32; width * height];
         let mut b_minus_y = vec![0.0f32; width * height];
         let mut r_minus_y = vec![0.0f32; width * height];
-        gray.par_chunks_exact_mut(width)
-            .zip(b_minus_y.par_chunks_exact_mut(width))
-            .zip(r_minus_y.par_chunks_exact_mut(width))
-            .enumerate()
-            .with_min_len(SPLIT_ROWS_PER_TASK)
-            .for_each(|(y, ((gray_row, b_row), r_row))| {
-                split_row(data, walk.row(y), gray_row, b_row, r_row);
-            });
+        let rows = gray
+            .chunks_exact_mut(width)
+            .zip(b_minus_y.chunks_exact_mut(width))
+            .zip(r_minus_y.chunks_exact_mut(width));
+        let split = |(r, g, b): (f32, f32, f32)| {
+            let luma = 0.299 * r + 0.587 * g + 0.114 * b;
+            (luma, b - luma, r - luma)
+        };
+        for (y, ((gray_row, b_row), r_row)) in rows.enumerate() {
+            let (mut offset, step) = self.display_row_walk(y);
+            let outputs = gray_row.iter_mut().zip(b_row).zip(r_row);
+            if step == 3 {
+                // Upright rows are contiguous: a plain walk the compiler can vectorise.
+                let row = &data[offset as usize..offset as usize + 3 * width];
+                for (((luma_out, b_out), r_out), pixel) in outputs.zip(row.chunks_exact(3)) {
+                    let rgb = (
+                        f32::from(pixel[0]),
+                        f32::from(pixel[1]),
+                        f32::from(pixel[2]),
+                    );
+                    (*luma_out, *b_out, *r_out) = split(rgb);
+                }
+                continue;
+            }
+            for ((luma_out, b_out), r_out) in outputs {
+                let at = offset as usize;
+                let rgb = (
+                    f32::from(data[at]),
+                    f32::from(data[at + 1]),
+                    f32::from(data[at + 2]),
+                );
+                (*luma_out, *b_out, *r_out) = split(rgb);
+                offset += step;
+            }
+        }
         let plane = |data| Plane {
             width,
             height,
@@ -271,9 +297,8 @@ impl Plan {
         let (width, height) = self.display_dims();
         let data = self.rgb.data(0);
         let mut rgb = Vec::with_capacity(width * height * 3);
-        let walk = self.walk();
         for y in 0..height {
-            let (mut offset, step) = walk.row(y);
+            let (mut offset, step) = self.display_row_walk(y);
             for _ in 0..width {
                 let at = offset as usize;
                 rgb.extend_from_slice(&data[at..at + 3]);
@@ -288,73 +313,6 @@ impl Plan {
     }
 }
 
-/// Rows of the working picture per task when splitting colour: enough to outweigh a task's
-/// overhead, few enough to share a frame between the cores.
-const SPLIT_ROWS_PER_TASK: usize = 16;
-
-/// The RGB buffer's layout and the turn that shows it upright.
-#[derive(Clone, Copy)]
-struct RowWalk {
-    stride: isize,
-    width: isize,
-    height: isize,
-    rotation: u32,
-}
-
-impl RowWalk {
-    /// Where display pixel `(0, y)` of the working picture is in the RGB buffer, and the step
-    /// to `(1, y)`, in bytes. Turning the picture upright is just a different walk over the rows.
-    fn row(&self, y: usize) -> (isize, isize) {
-        let (stride, w, h, y) = (self.stride, self.width, self.height, y as isize);
-        match self.rotation {
-            90 => ((h - 1) * stride + 3 * y, -stride),
-            180 => ((h - 1 - y) * stride + 3 * (w - 1), -3),
-            270 => (3 * (w - 1 - y), stride),
-            _ => (y * stride, 3),
-        }
-    }
-}
-
-/// One display row of RGB, starting at `offset` and stepping by `step` bytes, as luma and the
-/// opponent pair (see [`Plan::planes`]).
-fn split_row(
-    data: &[u8],
-    (mut offset, step): (isize, isize),
-    gray_row: &mut [f32],
-    b_row: &mut [f32],
-    r_row: &mut [f32],
-) {
-    let split = |(r, g, b): (f32, f32, f32)| {
-        let luma = 0.299 * r + 0.587 * g + 0.114 * b;
-        (luma, b - luma, r - luma)
-    };
-    let width = gray_row.len();
-    let outputs = gray_row.iter_mut().zip(b_row).zip(r_row);
-    if step == 3 {
-        // Upright rows are contiguous: a plain walk the compiler can vectorise.
-        let row = &data[offset as usize..offset as usize + 3 * width];
-        for (((luma_out, b_out), r_out), pixel) in outputs.zip(row.chunks_exact(3)) {
-            let rgb = (
-                f32::from(pixel[0]),
-                f32::from(pixel[1]),
-                f32::from(pixel[2]),
-            );
-            (*luma_out, *b_out, *r_out) = split(rgb);
-        }
-        return;
-    }
-    for ((luma_out, b_out), r_out) in outputs {
-        let at = offset as usize;
-        let rgb = (
-            f32::from(data[at]),
-            f32::from(data[at + 1]),
-            f32::from(data[at + 2]),
-        );
-        (*luma_out, *b_out, *r_out) = split(rgb);
-        offset += step;
-    }
-}
-
 fn pixel_name(format: Pixel) -> &'static str {
     format
         .descriptor()
@@ -364,7 +322,7 @@ fn pixel_name(format: Pixel) -> &'static str {
 /// Tells swscale the source's YUV matrix and range (phones tag BT.709 or BT.601, limited
 /// range); without it every clip would be read as BT.601.
 fn set_colour_details(
-    scaler: &mut Scaler,
+    scaler: &mut scaling::Context,
     format: Pixel,
     space: color::Space,
     range: color::Range,

@@ -36,7 +36,6 @@
 mod convert;
 mod demux;
 mod pass;
-mod scaler;
 mod source;
 mod timeline;
 
