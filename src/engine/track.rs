@@ -3,6 +3,8 @@
 //! Trackers sit behind [`Tracker`] so a learned flow model can replace the built-in
 //! pyramidal Lucas–Kanade tracker.
 
+use std::borrow::Cow;
+
 use super::error::EngineError;
 use super::image::Frame;
 
@@ -58,16 +60,17 @@ impl Default for LucasKanade {
     }
 }
 
-/// One frame's pyramid with its gradients, built once and used by every point.
-struct Level {
-    image: Plane,
+/// One frame's pyramid with its gradients, built once and used by every point. The full-size
+/// level is the frame's own grey plane, borrowed: a copy per frame costs memory and time.
+struct Level<'a> {
+    image: Cow<'a, Plane>,
     grad_x: Plane,
     grad_y: Plane,
 }
 
-fn build_pyramid(gray: &Plane, levels: usize) -> Vec<Level> {
+fn build_pyramid(gray: &Plane, levels: usize) -> Vec<Level<'_>> {
     let mut out = Vec::with_capacity(levels);
-    let mut image = gray.clone();
+    let mut image = Cow::Borrowed(gray);
     for level in 0..levels {
         let (grad_x, grad_y) = gradients(&image);
         let next =
@@ -78,36 +81,40 @@ fn build_pyramid(gray: &Plane, levels: usize) -> Vec<Level> {
             grad_y,
         });
         match next {
-            Some(smaller) => image = smaller,
+            Some(smaller) => image = Cow::Owned(smaller),
             None => break,
         }
     }
     out
 }
 
-/// Scharr derivatives (divided by 32 so they are per pixel).
+/// Scharr derivatives (divided by 32 so they are per pixel), pixels beyond the border taken
+/// as the border's. Rows are walked as slices with the neighbours' indices clamped, rather
+/// than each sample clamped through a closure: the same sums, a good deal faster.
 fn gradients(image: &Plane) -> (Plane, Plane) {
     let (w, h) = (image.width, image.height);
-    let at = |x: isize, y: isize| {
-        let x = x.clamp(0, w as isize - 1) as usize;
-        let y = y.clamp(0, h as isize - 1) as usize;
-        image.get(x, y)
+    let (mut gx, mut gy) = (Vec::with_capacity(w * h), Vec::with_capacity(w * h));
+    let row = |y: usize| &image.data[y * w..(y + 1) * w];
+    for y in 0..h {
+        let (up, here, down) = (row(y.saturating_sub(1)), row(y), row((y + 1).min(h - 1)));
+        for x in 0..w {
+            let (l, r) = (x.saturating_sub(1), (x + 1).min(w - 1));
+            gx.push(
+                (3.0 * (up[r] - up[l]) + 10.0 * (here[r] - here[l]) + 3.0 * (down[r] - down[l]))
+                    / 32.0,
+            );
+            gy.push(
+                (3.0 * (down[l] - up[l]) + 10.0 * (down[x] - up[x]) + 3.0 * (down[r] - up[r]))
+                    / 32.0,
+            );
+        }
+    }
+    let plane = |data| Plane {
+        width: w,
+        height: h,
+        data,
     };
-    let gx = Plane::from_fn(w, h, |x, y| {
-        let (x, y) = (x as isize, y as isize);
-        (3.0 * (at(x + 1, y - 1) - at(x - 1, y - 1))
-            + 10.0 * (at(x + 1, y) - at(x - 1, y))
-            + 3.0 * (at(x + 1, y + 1) - at(x - 1, y + 1)))
-            / 32.0
-    });
-    let gy = Plane::from_fn(w, h, |x, y| {
-        let (x, y) = (x as isize, y as isize);
-        (3.0 * (at(x - 1, y + 1) - at(x - 1, y - 1))
-            + 10.0 * (at(x, y + 1) - at(x, y - 1))
-            + 3.0 * (at(x + 1, y + 1) - at(x + 1, y - 1)))
-            / 32.0
-    });
-    (gx, gy)
+    (plane(gx), plane(gy))
 }
 
 impl LucasKanade {
@@ -203,34 +210,51 @@ impl LucasKanade {
         inside.then_some(result)
     }
 
-    /// One query point followed through every frame, lost for good at the first failed
+    /// A point followed from one frame's pyramid to the next, or `None` when it fails the
     /// forward–backward check.
-    fn track_query(&self, pyramids: &[Vec<Level>], start: (f64, f64)) -> Track {
-        let mut positions = Vec::with_capacity(pyramids.len());
-        positions.push(Some(start));
-        let mut current = Some(start);
-        for pair in pyramids.windows(2) {
-            current = current.and_then(|p| {
-                let forward = self.track_point(&pair[0], &pair[1], p, p)?;
-                let back = self.track_point(&pair[1], &pair[0], forward, p)?;
-                let miss = (back.0 - p.0).hypot(back.1 - p.1);
-                (miss <= self.forward_backward_px).then_some(forward)
-            });
-            positions.push(current);
-        }
-        Track { positions }
+    fn step(&self, from: &[Level], to: &[Level], p: (f64, f64)) -> Option<(f64, f64)> {
+        let forward = self.track_point(from, to, p, p)?;
+        let back = self.track_point(to, from, forward, p)?;
+        let miss = (back.0 - p.0).hypot(back.1 - p.1);
+        (miss <= self.forward_backward_px).then_some(forward)
     }
 }
+
+/// Frames whose pyramids are built at once (in parallel) and dropped once every point has
+/// been followed through them: memory for a batch, not for the whole window (a pyramid with
+/// its gradients is about as big as its frame).
+const PYRAMID_BATCH: usize = 8;
 
 impl Tracker for LucasKanade {
     fn name(&self) -> String {
         "lucas-kanade".to_string()
     }
 
+    /// Frame after frame, every point one step on (points are independent: split over the
+    /// cores); a point is lost for good at its first failed step.
     fn track(&self, frames: &[Frame], queries: &[(f64, f64)]) -> Result<Vec<Track>, EngineError> {
-        let pyramids = super::parallel::map(frames, |f| build_pyramid(&f.gray, self.levels));
-        // Points are independent: split them over the available cores.
-        let tracks = super::parallel::map(queries, |&start| self.track_query(&pyramids, start));
+        let mut tracks: Vec<Track> = queries
+            .iter()
+            .map(|&start| Track {
+                positions: vec![Some(start)],
+            })
+            .collect();
+        let mut current: Vec<Option<(f64, f64)>> = queries.iter().copied().map(Some).collect();
+        let mut previous: Option<Vec<Level>> = None;
+        for batch in frames.chunks(PYRAMID_BATCH) {
+            let pyramids = super::parallel::map(batch, |f| build_pyramid(&f.gray, self.levels));
+            for pyramid in pyramids {
+                if let Some(from) = &previous {
+                    current = super::parallel::map(&current, |p| {
+                        p.and_then(|p| self.step(from, &pyramid, p))
+                    });
+                    for (track, position) in tracks.iter_mut().zip(&current) {
+                        track.positions.push(*position);
+                    }
+                }
+                previous = Some(pyramid);
+            }
+        }
         Ok(tracks)
     }
 }
