@@ -514,14 +514,29 @@ fn a_translucent_fan_over_a_housing_is_ambiguous_until_hints_decide() {
 fn with_the_exposure_time_motion_blur_picks_a_fans_speed_past_the_sampling_limit() {
     // 900 RPM at 60 fps: 90°/frame of a 3-blade fan looks like 30°/frame backwards (300 RPM),
     // but the shutter, open half the frame, smears the blades over 45°.
-    let spec = SynthSpec {
-        exposure_frac: 0.5,
-        ..rotor(fan(3, BladeWidth::Normal, false, false), 900.0, 60.0, 60)
-    };
+    let spec = half_shutter_fan_at_900(60);
     let m = measure(&spec, &MeasureOptions::default());
     assert_truth_among_candidates(&m, 900.0);
+    assert_motion_blur_decides_900(&spec);
+}
+
+/// A 3-blade fan at 900 RPM, 60 fps, its shutter open half of each frame.
+fn half_shutter_fan_at_900(frames: usize) -> SynthSpec {
+    SynthSpec {
+        exposure_frac: 0.5,
+        ..rotor(
+            fan(3, BladeWidth::Normal, false, false),
+            900.0,
+            60.0,
+            frames,
+        )
+    }
+}
+
+/// Given its exposure time, the fan's blur settles 900 RPM.
+fn assert_motion_blur_decides_900(spec: &SynthSpec) {
     let timed = measure(
-        &spec,
+        spec,
         &MeasureOptions {
             exposure_s: Some(0.5 / 60.0),
             ..MeasureOptions::default()
@@ -537,20 +552,7 @@ fn the_blur_is_read_when_the_window_holds_a_whole_turn_every_four_frames() {
     // The same fan over 1.5 s: the window's 64 frames, sampled every 4th, would all show the
     // fan at one orientation (90°/frame × 4 = 360°), so no blur was read and 300 RPM came out
     // `ok` despite the exposure time.
-    let spec = SynthSpec {
-        exposure_frac: 0.5,
-        ..rotor(fan(3, BladeWidth::Normal, false, false), 900.0, 60.0, 90)
-    };
-    let timed = measure(
-        &spec,
-        &MeasureOptions {
-            exposure_s: Some(0.5 / 60.0),
-            ..MeasureOptions::default()
-        },
-    );
-    assert_eq!(timed.status, Status::Ok, "{timed:?}");
-    assert_eq!(timed.decided_by, Some(DecidedBy::MotionBlur));
-    assert!(relative_error(&timed, 900.0) < 0.002, "{timed:?}");
+    assert_motion_blur_decides_900(&half_shutter_fan_at_900(90));
 }
 
 #[test]

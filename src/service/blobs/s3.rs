@@ -73,27 +73,18 @@ pub struct S3Blobs {
 impl S3Blobs {
     /// Credentials come from the usual `AWS_*` environment variables.
     pub fn open(location: S3Location, scratch: PathBuf) -> io::Result<Self> {
+        // `from_env` reads AWS_ENDPOINT_URL and AWS_REGION (us-east-1 without one); the flags,
+        // which clap also fills from those variables, win.
         let mut builder = AmazonS3Builder::from_env().with_bucket_name(&location.bucket);
         if let Some(endpoint) = &location.endpoint {
-            builder = builder.with_endpoint(endpoint);
+            builder = builder
+                .with_endpoint(endpoint)
+                .with_allow_http(endpoint.starts_with("http://"));
         }
-        let endpoint = location
-            .endpoint
-            .clone()
-            .or_else(|| std::env::var("AWS_ENDPOINT_URL").ok());
-        if endpoint.is_some_and(|e| e.starts_with("http://")) {
-            builder = builder.with_allow_http(true);
+        if let Some(region) = &location.region {
+            builder = builder.with_region(region);
         }
-        let region = location
-            .region
-            .clone()
-            .or_else(|| std::env::var("AWS_REGION").ok())
-            .or_else(|| std::env::var("AWS_DEFAULT_REGION").ok())
-            .unwrap_or_else(|| "us-east-1".to_owned());
-        let store = builder
-            .with_region(region)
-            .build()
-            .map_err(io::Error::other)?;
+        let store = builder.build().map_err(io::Error::other)?;
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(2)
             .thread_name("spinrate-s3")
