@@ -1106,9 +1106,10 @@ components:
           enum: [frames, expected_rpm, blade_count, motion_blur, null]
           description: >-
             What settled an ok answer among the speeds that give the same frames: the frames
-            alone (a step well inside the sampling limit), the expected_rpm hint (one
-            candidate in range), the blade_count hint, or the motion blur within a frame
-            measured against the metadata's exposure_ns. Absent unless status is ok.
+            alone (a step well inside the sampling limit, and not ruled out by the rolling
+            shutter's shear), the expected_rpm hint (one candidate in range), the blade_count
+            hint, or the motion blur within a frame measured against the metadata's
+            exposure_ns. Absent unless status is ok.
         methods:
           type: array
           items: {$ref: '#/components/schemas/MethodEstimate'}

@@ -556,6 +556,47 @@ fn the_blur_is_read_when_the_window_holds_a_whole_turn_every_four_frames() {
 }
 
 #[test]
+fn the_rolling_shutter_rules_out_a_fans_slow_backward_alias() {
+    // 900 RPM at 60 fps: 90°/frame of a 5-blade fan looks like 18°/frame backwards (180 RPM).
+    // Its rows, read out over 15 ms, show it turned up to 81° further from the top row to the
+    // bottom one, the way it truly turns: the backward speeds are ruled out.
+    let five = Pattern::Fan {
+        blades: 5,
+        seed: 1,
+        blade_width: BladeWidth::Normal,
+        translucent: false,
+        marked: false,
+    };
+    let spec = SynthSpec {
+        exposure_frac: 0.5,
+        readout_s: 0.015,
+        background_seed: 2,
+        ..rotor(five, 900.0, 60.0, 60)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_ne!(m.status, Status::Ok, "{m:?}");
+    assert!(m.flags.contains(&Flag::Aliased), "{m:?}");
+    assert!(relative_error(&m, 900.0) < 0.002, "900 RPM leads: {m:?}");
+    // The backward speeds stay listed, after those the shear allows.
+    let rank = |rpm: f64| m.candidates.iter().position(|c| (c.rpm - rpm).abs() < 1.0);
+    assert!(rank(180.0) > rank(1620.0), "{:?}", m.candidates);
+}
+
+#[test]
+fn a_rolling_shutter_leaves_a_slow_disc_settled_by_its_frames() {
+    // 60 RPM counter-clockwise, a 30 ms readout: the shear (about 11°) agrees with the slow
+    // speed, which the frames settle on their own.
+    let spec = SynthSpec {
+        readout_s: 0.03,
+        ..base(-60.0)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ok, "{m:?}");
+    assert_eq!(m.decided_by, Some(DecidedBy::Frames));
+    assert!(relative_error(&m, 60.0) < 0.002, "{m:?}");
+}
+
+#[test]
 fn a_sharp_card_in_4k_is_not_taken_for_a_blurred_fast_one() {
     // 3 RPM at a 25° view, filmed in 4K: scaled down 12 times, its texture reads as a weak
     // blur, which must not displace the slow speed the frames show.

@@ -102,7 +102,8 @@ pub struct RateModel {
 }
 
 impl RateModel {
-    fn rotation_between(&self, t0: f64, t1: f64) -> f64 {
+    /// Degrees turned from `t0` to `t1`.
+    pub fn rotation_between(&self, t0: f64, t1: f64) -> f64 {
         let (a, b) = (t0 - self.t_ref, t1 - self.t_ref);
         self.omega * (b - a) + 0.5 * self.alpha * (b * b - a * a)
     }

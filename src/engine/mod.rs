@@ -21,6 +21,7 @@ pub mod polar;
 pub mod radial_lines;
 pub mod rectify;
 pub mod refine;
+pub mod shutter;
 pub mod similarity;
 pub mod stats;
 pub mod track;

@@ -8,7 +8,7 @@ use ffmpeg::{color, ffi, frame};
 use ffmpeg_next as ffmpeg;
 
 use super::source::display_size;
-use super::{DecodeRequest, PreviewImage, no_frame_error};
+use super::{DecodeRequest, PreviewImage, Readout, no_frame_error};
 use crate::engine::error::EngineError;
 use crate::engine::image::{Frame, Plane};
 use crate::engine::types::{DecodeLimits, Roi};
@@ -85,6 +85,18 @@ fn display_to_coded(rect: Rect, rotation: u32, coded_w: u32, coded_h: u32) -> Re
 fn coded_to_display(rect: Rect, rotation: u32, coded_w: u32, coded_h: u32) -> Rect {
     let (width, height) = display_size(coded_w, coded_h, rotation);
     display_to_coded(rect, (360 - rotation) % 360, width, height)
+}
+
+/// The display direction of later coded rows for a picture shown turned `rotation` degrees
+/// clockwise (see [`display_to_coded`]: at 90° display x runs against the coded rows, at 270°
+/// with them).
+fn readout_direction(rotation: u32) -> (f64, f64) {
+    match rotation {
+        90 => (-1.0, 0.0),
+        180 => (0.0, -1.0),
+        270 => (1.0, 0.0),
+        _ => (0.0, 1.0),
+    }
 }
 
 /// How decoded pictures become working frames: crop (in coded pixels), scale to RGB24 with
@@ -229,6 +241,16 @@ impl Plan {
             180 => ((h - 1 - y) * stride + 3 * (w - 1), -3),
             270 => (3 * (w - 1 - y), stride),
             _ => (y * stride, 3),
+        }
+    }
+
+    /// How the sensor read the picture out, in working pixels: the coded picture's rows top
+    /// to bottom (as phones read them), turned as the display turns them, over the whole
+    /// coded height (a crop shows part of the readout, at the same pace).
+    pub(super) fn readout(&self) -> Readout {
+        Readout {
+            direction: readout_direction(self.rotation),
+            span_px: f64::from(self.source_size.1) * self.scale,
         }
     }
 
@@ -413,5 +435,31 @@ mod tests {
         assert_eq!((shown.x0, shown.y0), (29, 0));
         let shown = coded_to_display(corner, 270, 40, 30);
         assert_eq!((shown.x0, shown.y0), (0, 39));
+    }
+
+    #[test]
+    fn the_readout_runs_down_the_coded_rows_at_every_rotation() {
+        let pixel = |x: u32, y: u32| Rect {
+            x0: x,
+            y0: y,
+            x1: x + 1,
+            y1: y + 1,
+        };
+        for rotation in [0, 90, 180, 270] {
+            let (coded_w, coded_h) = display_size(40, 30, rotation);
+            let (dx, dy) = readout_direction(rotation);
+            let (x, y) = (10u32, 12u32);
+            let next = pixel(
+                x.checked_add_signed(dx as i32).unwrap(),
+                y.checked_add_signed(dy as i32).unwrap(),
+            );
+            let here = display_to_coded(pixel(x, y), rotation, coded_w, coded_h);
+            let there = display_to_coded(next, rotation, coded_w, coded_h);
+            assert_eq!(
+                (there.x0, there.y0),
+                (here.x0, here.y0 + 1),
+                "{rotation}°: one step along the readout is the next coded row"
+            );
+        }
     }
 }

@@ -158,6 +158,8 @@ pub enum Want {
 /// caller's thread. While it works on a frame the decoder runs ahead by a few frames only,
 /// then waits: memory stays bounded whatever the clip's length.
 pub trait FrameSink {
+    /// How the camera read the pictures out, told once before the first frame.
+    fn readout(&mut self, readout: Readout);
     /// Whether the frame at `t_s` (inside the request's window) is wanted.
     fn wants(&mut self, t_s: f64) -> Result<Want, EngineError>;
     /// Takes one wanted frame.
@@ -167,10 +169,22 @@ pub trait FrameSink {
     fn restart(&mut self);
 }
 
+/// Which way, in the working picture, the sensor read its rows out, and over how many
+/// working pixels the whole picture was read: a rolling shutter's timing within a frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Readout {
+    /// Unit vector (working pixels) along which later rows lie.
+    pub direction: (f64, f64),
+    /// Working pixels from the first row read to the last.
+    pub span_px: f64,
+}
+
 /// Keeps every frame.
 struct Collect(Vec<Frame>);
 
 impl FrameSink for Collect {
+    fn readout(&mut self, _readout: Readout) {}
+
     fn wants(&mut self, _t_s: f64) -> Result<Want, EngineError> {
         Ok(Want::Take)
     }

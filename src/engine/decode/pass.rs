@@ -247,12 +247,9 @@ impl Converter<'_> {
     /// Converts one frame for the sink, if it wants it; says what the sink made of it.
     fn take(&mut self, mut decoded: Decoded) -> Result<Want, EngineError> {
         if self.plan.is_none() {
-            self.plan = Some(Plan::new(
-                &decoded.picture,
-                self.rotation,
-                self.request,
-                self.limits,
-            )?);
+            let plan = Plan::new(&decoded.picture, self.rotation, self.request, self.limits)?;
+            self.sink.readout(plan.readout());
+            self.plan = Some(plan);
         }
         let want = if decoded.keep {
             self.sink.wants(decoded.t_s)?

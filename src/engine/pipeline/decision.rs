@@ -15,6 +15,7 @@ use crate::engine::alias::{
 };
 use crate::engine::angle::TrackRate;
 use crate::engine::estimate::Hypothesis;
+use crate::engine::shutter::Shear;
 use crate::engine::stats::wrap_period;
 use crate::engine::types::{
     Candidate, CandidateOrigin, DecidedBy, Flag, MeasureOptions, RpmRange, Status,
@@ -62,6 +63,8 @@ pub(super) struct Cues<'a> {
     /// Arc turned while the shutter was open, degrees, read from the frames (weighed only
     /// with `options.exposure_s`).
     pub blur_arc_deg: Option<f64>,
+    /// The rolling shutter's shear, when clear.
+    pub shear: Option<Shear>,
     /// Whether the object carries colour that could tell its grey look-alikes apart.
     pub coloured: bool,
     /// Whether the motion was followed too weakly for the frames alone to settle a speed.
@@ -80,11 +83,18 @@ struct Rung {
     origin: CandidateOrigin,
     /// Whether the blur within a frame allows it.
     blur_allows: bool,
+    /// Whether the rolling shutter's shear allows it.
+    shear_allows: bool,
     /// A hypothesis off the chosen one's ladder (it correlates less well, or as well).
     rival: bool,
 }
 
 impl Rung {
+    /// Whether the picture within a frame (blur and shear) allows it.
+    fn physics_allows(&self) -> bool {
+        self.blur_allows && self.shear_allows
+    }
+
     fn rpm(&self) -> f64 {
         self.rate_deg_s.abs() / 6.0
     }
@@ -136,24 +146,29 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
         .max(LADDER_MIN_RPM)
         .max(cues.options.expected_rpm.map_or(0.0, |r| r.hi));
     let mut rungs = rungs(chosen, &rivals, fold_deg, max_rpm, cues);
-    // A blur no speed could have left under the reported exposure is not motion blur.
+    // A blur no speed could have left under the reported exposure is not motion blur, and a
+    // shear no speed fits is not the shutter's.
     if !rungs.iter().any(|r| r.blur_allows) {
         rungs.iter_mut().for_each(|r| r.blur_allows = true);
     }
+    if !rungs.iter().any(Rung::physics_allows) {
+        rungs.iter_mut().for_each(|r| r.shear_allows = true);
+    }
     let step = apparent_step(chosen.model.omega, dt, fold_deg);
     // The ladder comes first, slowest rung first.
-    let past_limit = rungs.first().is_some_and(|r| !r.blur_allows);
+    let past_limit = rungs.first().filter(|r| !r.physics_allows());
     let near_limit = step.abs() > DETERMINED_FOLD_FRACTION * fold_deg;
-    if near_limit || past_limit {
+    if near_limit || past_limit.is_some() {
         flags.push(Flag::Aliased);
         notes.push(limit_note(past_limit, step, fold_deg, cues));
     }
+    let past_limit = past_limit.is_some();
 
     // Plausibility: what the blur allows first, then the chosen hypothesis's ladder (the
     // best correlation), then the slowest.
     rungs.sort_by(|a, b| {
-        b.blur_allows
-            .cmp(&a.blur_allows)
+        b.physics_allows()
+            .cmp(&a.physics_allows())
             .then(a.rival.cmp(&b.rival))
             .then(a.rate_deg_s.abs().total_cmp(&b.rate_deg_s.abs()))
     });
@@ -189,14 +204,28 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
     }
 }
 
-/// Why the frames alone cannot settle the speed: the blur shows it turns faster than they
-/// show, or their step is close to where speeds cannot be told apart.
-fn limit_note(past_limit: bool, step: f64, fold_deg: f64, cues: &Cues<'_>) -> String {
-    if past_limit {
+/// Why the frames alone cannot settle the speed: the blur or the shear within a frame rules
+/// out the slowest speed that fits them (`excluded`), or their step is close to where speeds
+/// cannot be told apart.
+fn limit_note(excluded: Option<&Rung>, step: f64, fold_deg: f64, cues: &Cues<'_>) -> String {
+    if let Some(slowest) = excluded.filter(|r| !r.blur_allows) {
         format!(
-            "the blur within a frame ({:.0}°) is more than the object could turn at the \
-             slowest speed that fits the frames: it turns faster than they show",
-            cues.blur_arc_deg.unwrap_or(0.0)
+            "the blur within a frame ({:.0}°) is more than the object could turn at {:.0} RPM, \
+             the slowest speed that fits the frames: it turns faster than they show",
+            cues.blur_arc_deg.unwrap_or(0.0),
+            slowest.rpm()
+        )
+    } else if let (Some(slowest), Some(shear)) = (excluded, cues.shear) {
+        format!(
+            "the rolling shutter shears the object by {:.1}° over a readout: no phone's \
+             readout fits {:.0} RPM {}, the slowest speed that fits the frames",
+            shear.readout_turn_deg.abs(),
+            slowest.rpm(),
+            if slowest.rate_deg_s * shear.readout_turn_deg < 0.0 {
+                "(the shear shows the other sense of turn)"
+            } else {
+                "(too slow for the shear)"
+            }
         )
     } else {
         format!(
@@ -461,6 +490,7 @@ fn rungs(
     let dt = cues.frame_interval;
     let measured_step = chosen.model.omega * dt;
     let allows = |rate: f64| blur_allows(rate, cues);
+    let shear_allows = |rate: f64| cues.shear.is_none_or(|s| s.allows(rate));
     // Whole turns apart, to rounding (a remainder just under 360° is a whole turn too).
     let whole_turns = |step: f64| {
         let turns = (step - measured_step) / 360.0;
@@ -479,6 +509,7 @@ fn rungs(
                 CandidateOrigin::Symmetry
             },
             blur_allows: allows(rate),
+            shear_allows: shear_allows(rate),
             rival: false,
         })
         .collect();
@@ -488,6 +519,7 @@ fn rungs(
             score: h.score,
             origin: CandidateOrigin::Symmetry,
             blur_allows: allows(h.model.omega),
+            shear_allows: shear_allows(h.model.omega),
             rival: true,
         });
     }
@@ -516,18 +548,22 @@ enum Settled {
 }
 
 /// Settles the answer (leaving it first in `rungs`): an expected range holding one rung, the
-/// blur with a known exposure allowing one, or the frames when nothing is in doubt.
+/// blur with a known exposure allowing one (of those the shear allows), or the frames when
+/// nothing is in doubt.
 fn settle(rungs: &mut Vec<Rung>, cues: &Cues<'_>, in_doubt: bool) -> Settled {
     if let Some(range) = cues.options.expected_rpm {
         rungs.retain(|r| range.contains(r.rpm()));
-        let allowed = rungs.iter().filter(|r| r.blur_allows).count();
+        let allowed = rungs.iter().filter(|r| r.physics_allows()).count();
         return match (rungs.len(), allowed) {
             (0, _) => Settled::Excluded(range),
             (1, _) | (_, 1) => Settled::By(DecidedBy::ExpectedRpm),
             _ => Settled::Open,
         };
     }
-    let allowed = rungs.iter().filter(|r| r.blur_allows).count();
+    // The shear only rules rungs out: it is read on the geometry the frames gave, which a
+    // strong shear itself can pull off (a sheared fan read as one blade), so it never picks
+    // the answer alone.
+    let allowed = rungs.iter().filter(|r| r.physics_allows()).count();
     if cues.options.exposure_s.is_some() && cues.blur_arc_deg.is_some() && allowed == 1 {
         return Settled::By(DecidedBy::MotionBlur);
     }

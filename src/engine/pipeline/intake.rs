@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use super::continuation::Continuation;
 use super::{Engine, JobControl, ms};
-use crate::engine::decode::{FrameSink, Want};
+use crate::engine::decode::{FrameSink, Readout, Want};
 use crate::engine::error::EngineError;
 use crate::engine::image::{Frame, Plane, REPEAT_MEAN_ABS_DIFF};
 use crate::engine::types::{MeasureOptions, Measurement, TimeWindow};
@@ -62,6 +62,7 @@ pub(super) struct Intake<'a> {
     repeated: usize,
     busy_ms: f64,
     series_ms: f64,
+    readout: Option<Readout>,
 }
 
 impl<'a> Intake<'a> {
@@ -80,6 +81,7 @@ impl<'a> Intake<'a> {
             repeated: 0,
             busy_ms: 0.0,
             series_ms: 0.0,
+            readout: None,
         }
     }
 
@@ -121,9 +123,13 @@ impl<'a> Intake<'a> {
             },
             |(window, _)| window,
         );
-        let (measurement, continuation) =
-            self.engine
-                .measure_excerpt(frames, window, self.options, self.control)?;
+        let (measurement, continuation) = self.engine.measure_excerpt(
+            frames,
+            window,
+            self.readout,
+            self.options,
+            self.control,
+        )?;
         self.stage = Stage::Following(Box::new(measurement), continuation.map(Box::new));
         self.busy_ms += ms(started);
         Ok(())
@@ -153,6 +159,10 @@ impl<'a> Intake<'a> {
 }
 
 impl FrameSink for Intake<'_> {
+    fn readout(&mut self, readout: Readout) {
+        self.readout = Some(readout);
+    }
+
     fn wants(&mut self, t_s: f64) -> Result<Want, EngineError> {
         if self
             .control

@@ -30,13 +30,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use super::blur::{MotionBlur, motion_blur};
-use super::decode::{self, DecodeRequest};
+use super::decode::{self, DecodeRequest, Readout};
 use super::error::EngineError;
 use super::estimate::{CorrelationCache, Hypothesis, solve_angles, window_rate};
 use super::homography::{PlaneRotation, plane_rotation};
 use super::image::Frame;
 use super::locate::{SweptRegion, swept_region};
 use super::rectify::Rectification;
+use super::shutter::{Shear, rolling_shutter_shear};
 use super::track::Tracker;
 use super::types::{
     ClipInfo, Diagnostics, EllipseParams, Flag, MeasureOptions, Measurement, Method, Status,
@@ -125,17 +126,27 @@ impl Timings {
     }
 }
 
-/// Whether the object carries colour, and the motion blur worth weighing: sharp texture can
-/// read as blur, so the arc is only read with the exposure time, where it must match one
-/// speed's own blur.
+/// What the picture says besides the frames' turn: see [`object_cues`].
+#[derive(Default)]
+struct ObjectCues {
+    coloured: bool,
+    blur: Option<MotionBlur>,
+    /// A clear rolling-shutter shear.
+    shear: Option<Shear>,
+}
+
+/// Whether the object carries colour, the motion blur worth weighing (sharp texture can read
+/// as blur, so the arc is only read with the exposure time, where it must match one speed's
+/// own blur) and the rolling shutter's shear, read against the best hypothesis's turn.
 fn object_cues(
     timeline: &Timeline,
     geometry: Option<&ChosenGeometry>,
     polar: Option<&PolarOutcome>,
+    readout: Option<Readout>,
     options: &MeasureOptions,
-) -> (bool, Option<MotionBlur>) {
+) -> ObjectCues {
     let Some(g) = geometry else {
-        return (false, None);
+        return ObjectCues::default();
     };
     let radius = g.map.plane_radius(&g.outline);
     let frames = timeline.window_frames();
@@ -151,7 +162,17 @@ fn object_cues(
             clear && !like_half_an_arm(b.arc_deg, arms)
         })
     });
-    (colour::is_coloured(chroma_spread), blur)
+    let best = polar.and_then(|p| Some((p.hypotheses.first()?, p.fold_deg)));
+    let shear = best.zip(readout).and_then(|((h, fold_deg), readout)| {
+        let shear = rolling_shutter_shear(frames, &g.map, radius, &h.model, fold_deg, readout);
+        tracing::debug!(?shear, "rolling shutter");
+        shear.filter(Shear::is_clear)
+    });
+    ObjectCues {
+        coloured: colour::is_coloured(chroma_spread),
+        blur,
+        shear,
+    }
 }
 
 /// The answer's rate over the window (deg/s, standard error): the chosen hypothesis's angles,
@@ -178,6 +199,8 @@ fn ms(since: Instant) -> f64 {
 /// What the stages before the estimate found.
 struct Stages {
     timeline: Timeline,
+    /// How the camera read each picture out (unknown for frames not read from a file).
+    readout: Option<Readout>,
     swept: Option<SweptRegion>,
     tracks: Option<TracksOutcome>,
     plane: Option<PlaneRotation>,
@@ -228,6 +251,7 @@ impl Engine {
         &self,
         frames: Vec<Frame>,
         window: TimeWindow,
+        readout: Option<Readout>,
         options: &MeasureOptions,
         control: &JobControl<'_>,
     ) -> Result<(Measurement, Option<Continuation>), EngineError> {
@@ -276,6 +300,7 @@ impl Engine {
         control.checkpoint(0.75)?;
         let stages = Stages {
             timeline,
+            readout,
             swept,
             tracks,
             plane,
@@ -297,6 +322,7 @@ impl Engine {
     ) -> Result<(Measurement, Option<Continuation>), EngineError> {
         let Stages {
             timeline,
+            readout,
             swept,
             tracks,
             plane,
@@ -318,7 +344,13 @@ impl Engine {
 
         let stage = Instant::now();
         let tracks_rate = tracks.as_ref().and_then(|t| t.rate);
-        let (coloured, blur) = object_cues(&timeline, geometry.as_ref(), polar.as_ref(), options);
+        let cues = object_cues(
+            &timeline,
+            geometry.as_ref(),
+            polar.as_ref(),
+            readout,
+            options,
+        );
         let colour_agreement = |h: &Hypothesis| {
             cache
                 .as_ref()
@@ -328,8 +360,9 @@ impl Engine {
             let cues = decision::Cues {
                 tracks: tracks_rate,
                 frame_interval: timeline.frame_interval,
-                blur_arc_deg: blur.map(|b| b.arc_deg),
-                coloured,
+                blur_arc_deg: cues.blur.map(|b| b.arc_deg),
+                shear: cues.shear,
+                coloured: cues.coloured,
                 low_texture: flags::low_texture(swept.as_ref(), Some(p.lag1_score)),
                 colour_agreement: &colour_agreement,
                 options,
