@@ -398,7 +398,7 @@ fn roi_crops_in_display_pixels_and_scales_down() {
     // The marker (red excess at 0.62 R right of the centre) shows in chroma[1] = R − Y.
     let (cx, cy) = spec.centre_px();
     let marker = (cx + 0.62 * spec.radius_px(), cy);
-    let r_minus_y = &full.frames[0].chroma[1];
+    let r_minus_y = full.frames[0].chroma(1);
     assert!(r_minus_y.sample(marker.0, marker.1).unwrap() > 30.0);
     assert!(
         r_minus_y
@@ -658,8 +658,8 @@ fn colour_matrix_and_range_tags_are_honoured() {
         let frame = &clip.frames[0];
         let luma = 0.299 * 192.0 + 0.587 * 64.0 + 0.114 * 32.0;
         assert!((frame.gray.get(32, 32) - luma).abs() < 3.0);
-        assert!((frame.chroma[0].get(32, 32) - (32.0 - luma)).abs() < 5.0);
-        assert!((frame.chroma[1].get(32, 32) - (192.0 - luma)).abs() < 5.0);
+        assert!((frame.chroma(0).get(32, 32) - (32.0 - luma)).abs() < 5.0);
+        assert!((frame.chroma(1).get(32, 32) - (192.0 - luma)).abs() < 5.0);
     }
 }
 

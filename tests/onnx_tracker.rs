@@ -16,7 +16,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use flow_models::*;
-use spinrate::engine::image::{Frame, Plane};
+use spinrate::engine::image::{Colour, Frame, Plane};
 use spinrate::engine::onnx_flow::{
     InputSize, OnnxFlowConfig, OnnxFlowTracker, TrackerChoice, TrackerKind, ValueRange,
     build_tracker,
@@ -53,7 +53,7 @@ fn frame(width: usize, height: usize, k: usize, block: usize) -> Frame {
     Frame {
         t_s: k as f64 / 30.0,
         gray,
-        chroma: [chroma(0), chroma(7)],
+        colour: Colour::Opponent([chroma(0), chroma(7)]),
     }
 }
 
@@ -607,7 +607,7 @@ fn bench_frame(width: usize, height: usize, k: usize) -> Frame {
     Frame {
         t_s: k as f64 / 30.0,
         gray: Plane::from_fn(width, height, texture),
-        chroma: [Plane::new(width, height), Plane::new(width, height)],
+        colour: Colour::Opponent([Plane::new(width, height), Plane::new(width, height)]),
     }
 }
 

@@ -314,7 +314,7 @@ fn fold(lag_deg: f64, order: u32) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::image::Plane;
+    use crate::engine::image::{Colour, Plane};
     use crate::engine::rectify::Rectification;
     use crate::engine::types::EllipseParams;
     use crate::synth::{Pattern, Renderer, SynthSpec};
@@ -332,7 +332,7 @@ mod tests {
                 });
                 Frame {
                     t_s,
-                    chroma: [Plane::new(w, h), Plane::new(w, h)],
+                    colour: Colour::Opponent([Plane::new(w, h), Plane::new(w, h)]),
                     gray,
                 }
             })

@@ -59,24 +59,7 @@ impl Plane {
     /// Bilinear sample; `None` outside the picture.
     #[inline]
     pub fn sample(&self, x: f64, y: f64) -> Option<f32> {
-        if !(x >= 0.0 && y >= 0.0) {
-            return None;
-        }
-        let x0 = x.floor() as usize;
-        let y0 = y.floor() as usize;
-        if x0 + 1 >= self.width || y0 + 1 >= self.height {
-            return None;
-        }
-        let fx = (x - x0 as f64) as f32;
-        let fy = (y - y0 as f64) as f32;
-        let row = y0 * self.width;
-        let p00 = self.data[row + x0];
-        let p10 = self.data[row + x0 + 1];
-        let p01 = self.data[row + self.width + x0];
-        let p11 = self.data[row + self.width + x0 + 1];
-        let top = p00 + (p10 - p00) * fx;
-        let bottom = p01 + (p11 - p01) * fx;
-        Some(top + (bottom - top) * fy)
+        bilinear(self.width, self.height, x, y, |i| self.data[i])
     }
 
     /// Bilinear sample with the coordinates clamped into the picture.
@@ -161,6 +144,30 @@ impl Plane {
     }
 }
 
+/// Bilinear sample at `(x, y)` of a `width × height` picture whose pixel `i` (row-major) is
+/// `at(i)`; `None` outside the picture.
+#[inline]
+fn bilinear(width: usize, height: usize, x: f64, y: f64, at: impl Fn(usize) -> f32) -> Option<f32> {
+    if !(x >= 0.0 && y >= 0.0) {
+        return None;
+    }
+    let x0 = x.floor() as usize;
+    let y0 = y.floor() as usize;
+    if x0 + 1 >= width || y0 + 1 >= height {
+        return None;
+    }
+    let fx = (x - x0 as f64) as f32;
+    let fy = (y - y0 as f64) as f32;
+    let row = y0 * width;
+    let p00 = at(row + x0);
+    let p10 = at(row + x0 + 1);
+    let p01 = at(row + width + x0);
+    let p11 = at(row + width + x0 + 1);
+    let top = p00 + (p10 - p00) * fx;
+    let bottom = p01 + (p11 - p01) * fx;
+    Some(top + (bottom - top) * fy)
+}
+
 /// One decoded frame at the working resolution.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
@@ -168,8 +175,80 @@ pub struct Frame {
     pub t_s: f64,
     /// Luma.
     pub gray: Plane,
-    /// Opponent colour channels (B−Y, R−Y) at the same size as `gray`.
-    pub chroma: [Plane; 2],
+    /// Colour at the same size as `gray`, read as opponent channels through [`Frame::chroma`].
+    pub colour: Colour,
+}
+
+/// A frame's colour, from which its opponent channels (B − Y, R − Y) are read.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Colour {
+    /// The decoded blue and red, 8-bit, row-major. B − Y and R − Y are worked out from them
+    /// and the luma when read, the same `f32` values as working them out at decode time (the
+    /// luma comes from these very 8-bit values), in a quarter of the memory: a frame takes 6
+    /// bytes a pixel rather than 12, and an excerpt holds up to 128 frames.
+    BlueRed([Vec<u8>; 2]),
+    /// The opponent channels themselves, of any value: a difference of frames, a test picture.
+    Opponent([Plane; 2]),
+}
+
+/// One channel of a frame read pixel by pixel (row-major), whether stored or worked out.
+#[derive(Debug, Clone, Copy)]
+pub enum Channel<'a> {
+    /// Values kept as they are read.
+    Stored(&'a Plane),
+    /// A decoded colour minus the luma.
+    ColourMinusLuma { colour: &'a [u8], luma: &'a Plane },
+}
+
+impl Channel<'_> {
+    /// The value of pixel `index`, row-major.
+    #[inline]
+    pub fn at(&self, index: usize) -> f32 {
+        match self {
+            Channel::Stored(plane) => plane.data[index],
+            Channel::ColourMinusLuma { colour, luma } => {
+                f32::from(colour[index]) - luma.data[index]
+            }
+        }
+    }
+
+    /// The values of pixels `start..start + out.len()` (row-major) into `out`. One match for
+    /// the lot, so a loop over `out` vectorises where one calling [`Self::at`] per pixel does
+    /// not.
+    pub fn values_into(&self, start: usize, out: &mut [f32]) {
+        let range = start..start + out.len();
+        match self {
+            Channel::Stored(plane) => out.copy_from_slice(&plane.data[range]),
+            Channel::ColourMinusLuma { colour, luma } => {
+                let pixels = colour[range.clone()].iter().zip(&luma.data[range]);
+                for (value, (&colour, &luma)) in out.iter_mut().zip(pixels) {
+                    *value = f32::from(colour) - luma;
+                }
+            }
+        }
+    }
+
+    /// Width and height.
+    pub fn size(&self) -> (usize, usize) {
+        let plane = match self {
+            Channel::Stored(plane) => plane,
+            Channel::ColourMinusLuma { luma, .. } => luma,
+        };
+        (plane.width, plane.height)
+    }
+
+    /// The value at column `x`, row `y`.
+    pub fn get(&self, x: usize, y: usize) -> f32 {
+        self.at(y * self.size().0 + x)
+    }
+
+    /// Bilinear sample, the same as [`Plane::sample`] gives on the channel's values; `None`
+    /// outside the picture.
+    #[inline]
+    pub fn sample(&self, x: f64, y: f64) -> Option<f32> {
+        let (width, height) = self.size();
+        bilinear(width, height, x, y, |i| self.at(i))
+    }
 }
 
 impl Frame {
@@ -181,20 +260,40 @@ impl Frame {
         self.gray.height
     }
 
-    /// This frame minus `earlier`, plane by plane: what changed between them.
+    /// Opponent colour channel `index`: 0 is B − Y, 1 is R − Y (0..255 scale).
+    #[inline]
+    pub fn chroma(&self, index: usize) -> Channel<'_> {
+        match &self.colour {
+            Colour::BlueRed(colour) => Channel::ColourMinusLuma {
+                colour: &colour[index],
+                luma: &self.gray,
+            },
+            Colour::Opponent(planes) => Channel::Stored(&planes[index]),
+        }
+    }
+
+    /// Luma, B − Y and R − Y.
+    pub fn channels(&self) -> [Channel<'_>; 3] {
+        [Channel::Stored(&self.gray), self.chroma(0), self.chroma(1)]
+    }
+
+    /// This frame minus `earlier`, channel by channel: what changed between them.
     pub fn minus(&self, earlier: &Frame) -> Frame {
-        let subtract = |a: &Plane, b: &Plane| Plane {
-            width: a.width,
-            height: a.height,
-            data: a.data.iter().zip(&b.data).map(|(x, y)| x - y).collect(),
+        let subtract = |a: Channel, b: Channel| {
+            let (width, height) = a.size();
+            Plane {
+                width,
+                height,
+                data: (0..width * height).map(|i| a.at(i) - b.at(i)).collect(),
+            }
         };
         Frame {
             t_s: 0.5 * (self.t_s + earlier.t_s),
-            gray: subtract(&self.gray, &earlier.gray),
-            chroma: [
-                subtract(&self.chroma[0], &earlier.chroma[0]),
-                subtract(&self.chroma[1], &earlier.chroma[1]),
-            ],
+            gray: subtract(Channel::Stored(&self.gray), Channel::Stored(&earlier.gray)),
+            colour: Colour::Opponent([
+                subtract(self.chroma(0), earlier.chroma(0)),
+                subtract(self.chroma(1), earlier.chroma(1)),
+            ]),
         }
     }
 }

@@ -33,15 +33,11 @@ pub fn temporal_spread(frames: &[Frame], max_samples: usize) -> Plane {
                 vec![0.0f32; out.len()],
             ];
             let mut sum_sq = vec![0.0f32; out.len()];
+            let mut values = vec![0.0f32; out.len()];
             for frame in &sampled {
-                for (channel, plane) in [&frame.gray, &frame.chroma[0], &frame.chroma[1]]
-                    .into_iter()
-                    .enumerate()
-                {
-                    for ((s, q), v) in sums[channel]
-                        .iter_mut()
-                        .zip(sum_sq.iter_mut())
-                        .zip(&plane.data[range.clone()])
+                for (channel, pixels) in frame.channels().into_iter().enumerate() {
+                    pixels.values_into(range.start, &mut values);
+                    for ((s, q), v) in sums[channel].iter_mut().zip(sum_sq.iter_mut()).zip(&values)
                     {
                         *s += v;
                         *q += v * v;

@@ -21,8 +21,8 @@ const MAX_DPB_PIXELS: f64 = 184_320.0 * 256.0;
 const MAX_DPB_PICTURES: f64 = 16.0;
 /// Pictures beyond the buffer: one per decoder thread, the conversion queue and slack.
 const PICTURES_IN_FLIGHT: f64 = DECODE_THREADS as f64 + 6.0;
-/// A working frame: three `f32` planes.
-const WORKING_BYTES_PER_PIXEL: f64 = 12.0;
+/// A working frame: an `f32` luma plane and 8-bit blue and red.
+const WORKING_BYTES_PER_PIXEL: f64 = 6.0;
 /// The tracker's image pyramids: `f32`, a third more for the coarser levels.
 const TRACKING_BYTES_PER_PIXEL: f64 = 4.0 * 1.34;
 /// One frame's polar spectra at the measuring detail (32 rings × 3 channels × 257 complex

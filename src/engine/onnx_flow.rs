@@ -27,7 +27,7 @@ use ort::session::Session;
 use ort::value::{Outlet, TensorElementType, TensorRef, ValueType};
 
 use super::error::EngineError;
-use super::image::{Frame, Plane};
+use super::image::Frame;
 use super::track::{LucasKanade, Track, Tracker};
 
 /// Where `scripts/setup-onnx.sh` installs the runtime library (relative to the repository).
@@ -782,11 +782,12 @@ impl OnnxFlowTracker {
         let mut tensor = Array4::<f32>::zeros(layout.shape(3, mh, mw));
         let mut plane = vec![0.0f32; w * h];
         let mut rows = vec![0.0f32; h * mw];
+        let (b_minus_y, r_minus_y) = (frame.chroma(0), frame.chroma(1));
         for channel in 0..3 {
             for (i, v) in plane.iter_mut().enumerate() {
                 let y = frame.gray.data[i];
-                let b = y + frame.chroma[0].data[i];
-                let r = y + frame.chroma[1].data[i];
+                let b = y + b_minus_y.at(i);
+                let r = y + r_minus_y.at(i);
                 let value = match channel {
                     0 => r,
                     1 => (y - 0.299 * r - 0.114 * b) / 0.587,
@@ -914,20 +915,15 @@ impl Tracker for OnnxFlowTracker {
                 "frames of {width}×{height} pixels are too small to track in"
             )));
         }
-        let same_size = |p: &Plane| p.width == width && p.height == height;
-        if let Some((i, f)) = frames
-            .iter()
-            .enumerate()
-            .find(|(_, f)| !(same_size(&f.gray) && f.chroma.iter().all(same_size)))
-        {
+        if let Some((i, f)) = frames.iter().enumerate().find(|(_, f)| {
+            f.channels()
+                .iter()
+                .any(|channel| channel.size() != (width, height))
+        }) {
+            let [luma, blue, red] = f.channels().map(|channel| channel.size());
             return Err(EngineError::Tracker(format!(
                 "frame {i} is {}×{} (chroma {}×{}, {}×{}), frame 0's luma is {width}×{height}",
-                f.width(),
-                f.height(),
-                f.chroma[0].width,
-                f.chroma[0].height,
-                f.chroma[1].width,
-                f.chroma[1].height
+                luma.0, luma.1, blue.0, blue.1, red.0, red.1
             )));
         }
 

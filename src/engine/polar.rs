@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftPlanner};
 
-use super::image::{Frame, Plane};
+use super::image::{Channel, Frame};
 use super::rectify::PlaneMap;
 use super::stats::parabolic_peak_offset;
 
@@ -233,10 +233,11 @@ impl PolarCorrelator {
 
     /// Samples a frame along the rings (luma and both colour channels) and transforms them.
     pub fn spectra(&self, frame: &Frame) -> PolarSpectra {
-        let planes: [(&Plane, f32); 3] = [
-            (&frame.gray, 1.0),
-            (&frame.chroma[0], CHROMA_WEIGHT),
-            (&frame.chroma[1], CHROMA_WEIGHT),
+        let [luma, blue_minus_luma, red_minus_luma] = frame.channels();
+        let channels: [(Channel, f32); 3] = [
+            (luma, 1.0),
+            (blue_minus_luma, CHROMA_WEIGHT),
+            (red_minus_luma, CHROMA_WEIGHT),
         ];
         let (width, height) = (frame.width(), frame.height());
         let n = self.grid.angles;
@@ -258,17 +259,16 @@ impl PolarCorrelator {
             let valid = taps.valid[ring];
             // Outer rings carry more angular information per degree.
             let radius_weight = (ring_radius(&self.grid, ring) / self.grid.radius_px) as f32;
-            for &(plane, channel_weight) in &planes {
+            for &(channel, channel_weight) in &channels {
                 let row = rows.next().expect("one row per ring and channel");
-                let data = &plane.data;
+                let at = |i| channel.at(i);
                 let (mut sum, mut sum_sq) = (0.0f64, 0.0f64);
                 for (sample, tap) in row.iter_mut().zip(ring_taps) {
                     *sample = match tap {
                         Some(Tap { index, fx, fy }) => {
                             let (i, fx, fy) = (*index, *fx, *fy);
-                            let top = data[i] + (data[i + 1] - data[i]) * fx;
-                            let bottom =
-                                data[i + width] + (data[i + width + 1] - data[i + width]) * fx;
+                            let top = at(i) + (at(i + 1) - at(i)) * fx;
+                            let bottom = at(i + width) + (at(i + width + 1) - at(i + width)) * fx;
                             let value = top + (bottom - top) * fy;
                             sum += value as f64;
                             sum_sq += (value * value) as f64;
@@ -508,6 +508,7 @@ pub fn symmetry_score(autocorrelation: &[f64], order: u32) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::engine::image::{Colour, Plane};
 
     #[test]
     fn two_real_signals_share_one_transform() {
@@ -553,7 +554,7 @@ mod tests {
         });
         Frame {
             t_s: 0.0,
-            chroma: [Plane::new(size, size), Plane::new(size, size)],
+            colour: Colour::Opponent([Plane::new(size, size), Plane::new(size, size)]),
             gray,
         }
     }

@@ -272,6 +272,7 @@ fn search_axis(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::engine::image::Colour;
     use crate::engine::rectify::Rectification;
 
     /// A textured disc on a tilted plane (ratio 0.7, major axis at 0.4 rad) turned by `angle`.
@@ -290,7 +291,7 @@ mod tests {
         });
         Frame {
             t_s: angle_deg / 600.0,
-            chroma: [Plane::new(200, 200), Plane::new(200, 200)],
+            colour: Colour::Opponent([Plane::new(200, 200), Plane::new(200, 200)]),
             gray,
         }
     }
@@ -349,10 +350,10 @@ mod tests {
         Frame {
             t_s,
             gray: channel(&luma),
-            chroma: [
+            colour: Colour::Opponent([
                 channel(&|r, g, b| b - luma(r, g, b)),
                 channel(&|r, g, b| r - luma(r, g, b)),
-            ],
+            ]),
         }
     }
 

@@ -41,10 +41,12 @@ fn dissimilarity(frames: &[Frame], pixels: &[usize], starts: &[usize], lag: usiz
         .map(|&s| {
             let (a, b) = (&frames[s], &frames[s + lag]);
             let mut sum = 0.0f32;
+            let (a_blue, b_blue) = (a.chroma(0), b.chroma(0));
+            let (a_red, b_red) = (a.chroma(1), b.chroma(1));
             for &i in pixels {
                 sum += (a.gray.data[i] - b.gray.data[i]).abs()
-                    + (a.chroma[0].data[i] - b.chroma[0].data[i]).abs()
-                    + (a.chroma[1].data[i] - b.chroma[1].data[i]).abs();
+                    + (a_blue.at(i) - b_blue.at(i)).abs()
+                    + (a_red.at(i) - b_red.at(i)).abs();
             }
             (sum / pixels.len() as f32) as f64
         })
@@ -132,7 +134,7 @@ pub fn repeat_period(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::image::Plane;
+    use crate::engine::image::{Colour, Plane};
 
     fn rotating_frame(angle: f64, t_s: f64) -> Frame {
         let size = 64;
@@ -143,7 +145,7 @@ mod tests {
         });
         Frame {
             t_s,
-            chroma: [Plane::new(size, size), Plane::new(size, size)],
+            colour: Colour::Opponent([Plane::new(size, size), Plane::new(size, size)]),
             gray,
         }
     }

@@ -284,6 +284,7 @@ pub fn grid_points(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::engine::image::Colour;
 
     fn textured(width: usize, height: usize, shift: (f64, f64)) -> Frame {
         let pattern = |x: f64, y: f64| {
@@ -297,7 +298,7 @@ mod tests {
         });
         Frame {
             t_s: 0.0,
-            chroma: [Plane::new(width, height), Plane::new(width, height)],
+            colour: Colour::Opponent([Plane::new(width, height), Plane::new(width, height)]),
             gray,
         }
     }
@@ -328,7 +329,7 @@ mod tests {
         let flat = Frame {
             t_s: 0.0,
             gray: Plane::from_fn(64, 64, |_, _| 100.0),
-            chroma: [Plane::new(64, 64), Plane::new(64, 64)],
+            colour: Colour::Opponent([Plane::new(64, 64), Plane::new(64, 64)]),
         };
         let frames = vec![flat.clone(), flat];
         let tracks = LucasKanade::default()

@@ -10,7 +10,7 @@ use ffmpeg_next as ffmpeg;
 use super::source::display_size;
 use super::{DecodeRequest, PreviewImage, no_frame_error};
 use crate::engine::error::EngineError;
-use crate::engine::image::{Frame, Plane};
+use crate::engine::image::{Colour, Frame, Plane};
 use crate::engine::types::{DecodeLimits, Roi};
 
 /// A rectangle `[x0, x1) × [y0, y1)` in pixels.
@@ -237,58 +237,49 @@ impl Plan {
         (w as usize, h as usize)
     }
 
-    /// Luma Y = 0.299 R + 0.587 G + 0.114 B and the opponent pair (B − Y, R − Y), all on the
-    /// 0..255 scale. Inverse: R = Y + (R − Y), B = Y + (B − Y), G = (Y − 0.299 R − 0.114 B) / 0.587.
+    /// Luma Y = 0.299 R + 0.587 G + 0.114 B on the 0..255 scale, with the blue and red it
+    /// comes from (the opponent pair B − Y, R − Y is read from them, see [`Colour`]). Inverse:
+    /// G = (Y − 0.299 R − 0.114 B) / 0.587.
     fn planes(&self, t_s: f64) -> Frame {
         let (width, height) = self.display_dims();
         let data = self.rgb.data(0);
         let mut gray = vec![0.0f32; width * height];
-        let mut b_minus_y = vec![0.0f32; width * height];
-        let mut r_minus_y = vec![0.0f32; width * height];
+        let mut blue = vec![0u8; width * height];
+        let mut red = vec![0u8; width * height];
         let rows = gray
             .chunks_exact_mut(width)
-            .zip(b_minus_y.chunks_exact_mut(width))
-            .zip(r_minus_y.chunks_exact_mut(width));
-        let split = |(r, g, b): (f32, f32, f32)| {
-            let luma = 0.299 * r + 0.587 * g + 0.114 * b;
-            (luma, b - luma, r - luma)
+            .zip(blue.chunks_exact_mut(width))
+            .zip(red.chunks_exact_mut(width));
+        let luma = |r: u8, g: u8, b: u8| {
+            0.299 * f32::from(r) + 0.587 * f32::from(g) + 0.114 * f32::from(b)
         };
-        for (y, ((gray_row, b_row), r_row)) in rows.enumerate() {
+        for (y, ((gray_row, blue_row), red_row)) in rows.enumerate() {
             let (mut offset, step) = self.display_row_walk(y);
-            let outputs = gray_row.iter_mut().zip(b_row).zip(r_row);
+            let outputs = gray_row.iter_mut().zip(blue_row).zip(red_row);
             if step == 3 {
                 // Upright rows are contiguous: a plain walk the compiler can vectorise.
                 let row = &data[offset as usize..offset as usize + 3 * width];
                 for (((luma_out, b_out), r_out), pixel) in outputs.zip(row.chunks_exact(3)) {
-                    let rgb = (
-                        f32::from(pixel[0]),
-                        f32::from(pixel[1]),
-                        f32::from(pixel[2]),
-                    );
-                    (*luma_out, *b_out, *r_out) = split(rgb);
+                    let (r, g, b) = (pixel[0], pixel[1], pixel[2]);
+                    (*luma_out, *b_out, *r_out) = (luma(r, g, b), b, r);
                 }
                 continue;
             }
             for ((luma_out, b_out), r_out) in outputs {
                 let at = offset as usize;
-                let rgb = (
-                    f32::from(data[at]),
-                    f32::from(data[at + 1]),
-                    f32::from(data[at + 2]),
-                );
-                (*luma_out, *b_out, *r_out) = split(rgb);
+                let (r, g, b) = (data[at], data[at + 1], data[at + 2]);
+                (*luma_out, *b_out, *r_out) = (luma(r, g, b), b, r);
                 offset += step;
             }
         }
-        let plane = |data| Plane {
-            width,
-            height,
-            data,
-        };
         Frame {
             t_s,
-            gray: plane(gray),
-            chroma: [plane(b_minus_y), plane(r_minus_y)],
+            gray: Plane {
+                width,
+                height,
+                data: gray,
+            },
+            colour: Colour::BlueRed([blue, red]),
         }
     }
 

@@ -136,7 +136,8 @@ impl ClipReading {
 /// A decoded clip at working resolution, every frame in memory (for tests and pictures; the
 /// measurement streams its frames through a [`FrameSink`] instead).
 ///
-/// Memory: each frame holds three `f32` planes, 12 bytes per working pixel (2 MB at 400×434).
+/// Memory: each frame holds an `f32` luma plane and 8-bit blue and red, 6 bytes per working
+/// pixel (1 MB at 400×434).
 #[derive(Debug, Clone)]
 pub struct DecodedClip {
     pub reading: ClipReading,

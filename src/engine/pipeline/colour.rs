@@ -39,7 +39,7 @@ pub(super) fn chroma_spread(
             .iter()
             .filter_map(|f| {
                 let luma = f.gray.sample(x, y)?;
-                Some((luma, [f.chroma[0].sample(x, y)?, f.chroma[1].sample(x, y)?]))
+                Some((luma, [f.chroma(0).sample(x, y)?, f.chroma(1).sample(x, y)?]))
             })
             .collect();
         let lumas: Vec<f64> = samples.iter().map(|(l, _)| *l as f64).collect();

@@ -26,7 +26,7 @@ pub const MAX_WINDOW_FRAMES: usize = 64;
 /// picture must fall inside for the cross-check to see it.
 const EXCERPT_BEFORE_S: f64 = 0.5;
 const EXCERPT_S: f64 = 4.0;
-/// Frames in the excerpt at most (its memory, about 0.7 MB each at the working size).
+/// Frames in the excerpt at most (its memory, about 0.35 MB each at the working size).
 pub const MAX_EXCERPT_FRAMES: usize = 128;
 
 /// What the intake made of a clip's frames.
