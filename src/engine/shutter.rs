@@ -415,7 +415,7 @@ fn combine(rings: &[(f64, f64)]) -> Option<Shear> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::image::Plane;
+    use crate::engine::image::{Colour, Plane};
     use crate::engine::rectify::Rectification;
     use crate::engine::types::EllipseParams;
     use crate::synth::{BladeWidth, Pattern, Renderer, SynthSpec};
@@ -433,7 +433,7 @@ mod tests {
                 });
                 Frame {
                     t_s,
-                    chroma: [Plane::new(w, h), Plane::new(w, h)],
+                    colour: Colour::Opponent([Plane::new(w, h), Plane::new(w, h)]),
                     gray,
                 }
             })
