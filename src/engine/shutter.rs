@@ -74,8 +74,9 @@ const STATIC_SCORE_SHARE: f64 = 0.8;
 /// left out of its fit.
 const MIN_OUTLIER_DEG: f64 = 1.5;
 /// Grey levels within which a pixel counts as showing the static scene (noise and
-/// compression).
+/// compression), judged over this many frames at most.
 const STATIC_TOLERANCE: f32 = 6.0;
+const STATIC_FRAMES: usize = 12;
 /// Fewest matched sectors in a pair of frames, fewest pairs of frames at a ring, and fewest
 /// rings read.
 const MIN_SECTORS: usize = 6;
@@ -189,15 +190,17 @@ fn frame_pairs(turns: &[f64]) -> Vec<(usize, usize)> {
 /// its own shift; where the object covers a pixel most of the time (a disc) nothing is
 /// subtracted, since the median there is an arbitrary mix of the object's texture.
 fn static_scene(frames: &[&Frame]) -> Plane {
+    let step = frames.len().div_ceil(STATIC_FRAMES);
+    let frames: Vec<&Frame> = frames.iter().step_by(step).copied().collect();
     let (width, height) = (frames[0].gray.width, frames[0].gray.height);
     let mut values = vec![0.0f32; frames.len()];
     let mut scene = Plane::new(width, height);
     for (i, out) in scene.data.iter_mut().enumerate() {
-        for (v, f) in values.iter_mut().zip(frames) {
+        for (v, f) in values.iter_mut().zip(&frames) {
             *v = f.gray.data[i];
         }
-        values.sort_unstable_by(f32::total_cmp);
-        let median = values[values.len() / 2];
+        let middle = values.len() / 2;
+        let median = *values.select_nth_unstable_by(middle, f32::total_cmp).1;
         let near = values
             .iter()
             .filter(|v| (**v - median).abs() <= STATIC_TOLERANCE)
@@ -314,12 +317,32 @@ fn sector_shift(
     let half = SECTOR_HALF_WIDTH as isize;
     let window: Vec<f64> = (-half..=half).map(|k| at(earlier, k)).collect();
     let window = centred(&window)?;
-    let scores: Vec<f64> = (-(max_shift as isize)..=max_shift as isize)
-        .map(|m| {
-            let other: Vec<f64> = (-half..=half).map(|k| at(later, k + m)).collect();
-            centred(&other).map_or(0.0, |o| window.iter().zip(&o).map(|(a, b)| a * b).sum())
-        })
-        .collect();
+    // The window sums slide along with the shift: the match is the dot product with the
+    // unit, zero-mean `window` over the other window's spread (its mean drops out).
+    let reach = max_shift as isize;
+    let count = (2 * half + 1) as f64;
+    let (mut sum, mut squares) = (-half..=half)
+        .map(|k| at(later, k - reach))
+        .fold((0.0, 0.0), |(s, q), v| (s + v, q + v * v));
+    let mut scores = Vec::with_capacity(2 * max_shift + 1);
+    for m in -reach..=reach {
+        if m > -reach {
+            let (gone, new) = (at(later, m - 1 - half), at(later, m + half));
+            sum += new - gone;
+            squares += new * new - gone * gone;
+        }
+        let spread = squares - sum * sum / count;
+        let dot: f64 = window
+            .iter()
+            .zip(-half..=half)
+            .map(|(a, k)| a * at(later, k + m))
+            .sum();
+        scores.push(if spread > 1e-9 {
+            dot / spread.sqrt()
+        } else {
+            0.0
+        });
+    }
     let (best, &score) = scores
         .iter()
         .enumerate()

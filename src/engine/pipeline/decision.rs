@@ -37,6 +37,8 @@ const LADDER_MIN_RPM: f64 = 3000.0;
 const SAME_RUNG_DEG: f64 = 3.0;
 /// Colour must agree this much better with one of equally good hypotheses to pick it.
 const COLOUR_MARGIN: f64 = 0.15;
+/// See [`shear_could_matter`].
+const SHEAR_FREE_STEP: f64 = 0.1;
 /// Slack on the motion-blur arc: the arc is measured to about a quarter.
 const BLUR_SLACK: f64 = 0.3;
 
@@ -63,8 +65,9 @@ pub(super) struct Cues<'a> {
     /// Arc turned while the shutter was open, degrees, read from the frames (weighed only
     /// with `options.exposure_s`).
     pub blur_arc_deg: Option<f64>,
-    /// The rolling shutter's shear, when clear.
-    pub shear: Option<Shear>,
+    /// The rolling shutter's shear, when clear, read against a hypothesis's turn for an
+    /// object that looks the same every so many degrees (read only where it could matter).
+    pub read_shear: &'a dyn Fn(&Hypothesis, f64) -> Option<Shear>,
     /// Whether the object carries colour that could tell its grey look-alikes apart.
     pub coloured: bool,
     /// Whether the motion was followed too weakly for the frames alone to settle a speed.
@@ -145,7 +148,11 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
     let max_rpm = (LADDER_TURNS_PER_FRAME * 60.0 / dt)
         .max(LADDER_MIN_RPM)
         .max(cues.options.expected_rpm.map_or(0.0, |r| r.hi));
-    let mut rungs = rungs(chosen, &rivals, fold_deg, max_rpm, cues);
+    let step = apparent_step(chosen.model.omega, dt, fold_deg);
+    let shear = shear_could_matter(step, fold_deg)
+        .then(|| (cues.read_shear)(chosen, fold_deg))
+        .flatten();
+    let mut rungs = rungs(chosen, &rivals, fold_deg, max_rpm, shear, cues);
     // A blur no speed could have left under the reported exposure is not motion blur, and a
     // shear no speed fits is not the shutter's.
     if !rungs.iter().any(|r| r.blur_allows) {
@@ -154,13 +161,12 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
     if !rungs.iter().any(Rung::physics_allows) {
         rungs.iter_mut().for_each(|r| r.shear_allows = true);
     }
-    let step = apparent_step(chosen.model.omega, dt, fold_deg);
     // The ladder comes first, slowest rung first.
     let past_limit = rungs.first().filter(|r| !r.physics_allows());
     let near_limit = step.abs() > DETERMINED_FOLD_FRACTION * fold_deg;
     if near_limit || past_limit.is_some() {
         flags.push(Flag::Aliased);
-        notes.push(limit_note(past_limit, step, fold_deg, cues));
+        notes.push(limit_note(past_limit, step, fold_deg, shear, cues));
     }
     let past_limit = past_limit.is_some();
 
@@ -204,10 +210,23 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
     }
 }
 
+/// Whether the rolling shutter's shear could tell the speeds that fit the frames apart: not
+/// for an object with no symmetry turning under [`SHEAR_FREE_STEP`] of a turn a frame, whose
+/// every other speed turns nine times as far the other way (and the time is saved).
+fn shear_could_matter(step: f64, fold_deg: f64) -> bool {
+    fold_deg < 360.0 || step.abs() >= SHEAR_FREE_STEP * 360.0
+}
+
 /// Why the frames alone cannot settle the speed: the blur or the shear within a frame rules
 /// out the slowest speed that fits them (`excluded`), or their step is close to where speeds
 /// cannot be told apart.
-fn limit_note(excluded: Option<&Rung>, step: f64, fold_deg: f64, cues: &Cues<'_>) -> String {
+fn limit_note(
+    excluded: Option<&Rung>,
+    step: f64,
+    fold_deg: f64,
+    shear: Option<Shear>,
+    cues: &Cues<'_>,
+) -> String {
     if let Some(slowest) = excluded.filter(|r| !r.blur_allows) {
         format!(
             "the blur within a frame ({:.0}°) is more than the object could turn at {:.0} RPM, \
@@ -215,7 +234,7 @@ fn limit_note(excluded: Option<&Rung>, step: f64, fold_deg: f64, cues: &Cues<'_>
             cues.blur_arc_deg.unwrap_or(0.0),
             slowest.rpm()
         )
-    } else if let (Some(slowest), Some(shear)) = (excluded, cues.shear) {
+    } else if let (Some(slowest), Some(shear)) = (excluded, shear) {
         format!(
             "the rolling shutter shears the object by {:.1}° over a readout: no phone's \
              readout fits {:.0} RPM {}, the slowest speed that fits the frames",
@@ -485,12 +504,13 @@ fn rungs(
     rivals: &[&Hypothesis],
     fold_deg: f64,
     max_rpm: f64,
+    shear: Option<Shear>,
     cues: &Cues<'_>,
 ) -> Vec<Rung> {
     let dt = cues.frame_interval;
     let measured_step = chosen.model.omega * dt;
     let allows = |rate: f64| blur_allows(rate, cues);
-    let shear_allows = |rate: f64| cues.shear.is_none_or(|s| s.allows(rate));
+    let shear_allows = |rate: f64| shear.is_none_or(|s| s.allows(rate));
     // Whole turns apart, to rounding (a remainder just under 360° is a whole turn too).
     let whole_turns = |step: f64| {
         let turns = (step - measured_step) / 360.0;

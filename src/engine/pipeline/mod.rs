@@ -131,18 +131,15 @@ impl Timings {
 struct ObjectCues {
     coloured: bool,
     blur: Option<MotionBlur>,
-    /// A clear rolling-shutter shear.
-    shear: Option<Shear>,
 }
 
-/// Whether the object carries colour, the motion blur worth weighing (sharp texture can read
-/// as blur, so the arc is only read with the exposure time, where it must match one speed's
-/// own blur) and the rolling shutter's shear, read against the best hypothesis's turn.
+/// Whether the object carries colour, and the motion blur worth weighing: sharp texture can
+/// read as blur, so the arc is only read with the exposure time, where it must match one
+/// speed's own blur.
 fn object_cues(
     timeline: &Timeline,
     geometry: Option<&ChosenGeometry>,
     polar: Option<&PolarOutcome>,
-    readout: Option<Readout>,
     options: &MeasureOptions,
 ) -> ObjectCues {
     let Some(g) = geometry else {
@@ -162,16 +159,9 @@ fn object_cues(
             clear && !like_half_an_arm(b.arc_deg, arms)
         })
     });
-    let best = polar.and_then(|p| Some((p.hypotheses.first()?, p.fold_deg)));
-    let shear = best.zip(readout).and_then(|((h, fold_deg), readout)| {
-        let shear = rolling_shutter_shear(frames, &g.map, radius, &h.model, fold_deg, readout);
-        tracing::debug!(?shear, "rolling shutter");
-        shear.filter(Shear::is_clear)
-    });
     ObjectCues {
         coloured: colour::is_coloured(chroma_spread),
         blur,
-        shear,
     }
 }
 
@@ -344,13 +334,15 @@ impl Engine {
 
         let stage = Instant::now();
         let tracks_rate = tracks.as_ref().and_then(|t| t.rate);
-        let cues = object_cues(
-            &timeline,
-            geometry.as_ref(),
-            polar.as_ref(),
-            readout,
-            options,
-        );
+        let cues = object_cues(&timeline, geometry.as_ref(), polar.as_ref(), options);
+        let read_shear = |h: &Hypothesis, fold_deg: f64| {
+            let g = geometry.as_ref()?;
+            let radius = g.map.plane_radius(&g.outline);
+            let frames = timeline.window_frames();
+            let shear = rolling_shutter_shear(frames, &g.map, radius, &h.model, fold_deg, readout?);
+            tracing::debug!(?shear, "rolling shutter");
+            shear.filter(Shear::is_clear)
+        };
         let colour_agreement = |h: &Hypothesis| {
             cache
                 .as_ref()
@@ -361,7 +353,7 @@ impl Engine {
                 tracks: tracks_rate,
                 frame_interval: timeline.frame_interval,
                 blur_arc_deg: cues.blur.map(|b| b.arc_deg),
-                shear: cues.shear,
+                read_shear: &read_shear,
                 coloured: cues.coloured,
                 low_texture: flags::low_texture(swept.as_ref(), Some(p.lag1_score)),
                 colour_agreement: &colour_agreement,
