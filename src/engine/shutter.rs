@@ -416,7 +416,7 @@ fn combine(rings: &[(f64, f64)]) -> Option<Shear> {
         .zip(rings)
         .map(|(x, (_, u))| (x - mean_x) * (u - mean_u))
         .sum();
-    if !(sxx > 0.0) {
+    if sxx.is_nan() || sxx <= 0.0 {
         return None;
     }
     let b = sxu / sxx;
