@@ -312,7 +312,7 @@ fn fold(lag_deg: f64, order: u32) -> f64 {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::engine::image::{Colour, Plane};
     use crate::engine::rectify::Rectification;
@@ -320,7 +320,7 @@ mod tests {
     use crate::synth::{Pattern, Renderer, SynthSpec};
 
     /// The spec's frames as luma-only working frames (colour plays no part here).
-    fn frames(spec: &SynthSpec) -> Vec<Frame> {
+    pub(crate) fn frames(spec: &SynthSpec) -> Vec<Frame> {
         let renderer = Renderer::new(spec).unwrap();
         let (w, h) = (spec.width as usize, spec.height as usize);
         (0..spec.frames)
