@@ -352,8 +352,8 @@ pub(crate) mod tests {
         }
     }
 
-    /// The blur read with the true outline.
-    fn measure(spec: &SynthSpec) -> Option<MotionBlur> {
+    /// The map of the spec's true outline.
+    pub(crate) fn true_map(spec: &SynthSpec) -> PlaneMap {
         let truth = spec.ground_truth();
         let ellipse = EllipseParams {
             cx: truth.centre_px.0,
@@ -362,8 +362,12 @@ pub(crate) mod tests {
             b: truth.semi_minor_px,
             theta: truth.major_axis_rad,
         };
-        let map = PlaneMap::affine(Rectification::from_ellipse(&ellipse));
-        motion_blur(&frames(spec), &map, spec.radius_px())
+        PlaneMap::affine(Rectification::from_ellipse(&ellipse))
+    }
+
+    /// The blur read with the true outline.
+    fn measure(spec: &SynthSpec) -> Option<MotionBlur> {
+        motion_blur(&frames(spec), &true_map(spec), spec.radius_px())
     }
 
     fn assert_arc(spec: &SynthSpec) {

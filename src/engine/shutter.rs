@@ -438,23 +438,13 @@ fn combine(rings: &[(f64, f64)]) -> Option<Shear> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::blur::tests::frames;
-    use crate::engine::rectify::Rectification;
-    use crate::engine::types::EllipseParams;
+    use crate::engine::blur::tests::{frames, true_map};
     use crate::synth::{BladeWidth, Pattern, SynthSpec};
 
     /// The shear read with the true outline and an apparent turn of `apparent_deg` a frame
     /// (an alias of the true speed), for a picture read top to bottom.
     fn shear(spec: &SynthSpec, apparent_deg: f64, fold_deg: f64) -> Option<Shear> {
-        let truth = spec.ground_truth();
-        let ellipse = EllipseParams {
-            cx: truth.centre_px.0,
-            cy: truth.centre_px.1,
-            a: truth.semi_major_px,
-            b: truth.semi_minor_px,
-            theta: truth.major_axis_rad,
-        };
-        let map = PlaneMap::affine(Rectification::from_ellipse(&ellipse));
+        let map = true_map(spec);
         let apparent = RateModel {
             t_ref: 0.0,
             omega: apparent_deg * spec.fps,
