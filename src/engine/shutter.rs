@@ -6,7 +6,7 @@
 //! at a point whose row is read `Δt` after the picture's middle, the object shows the
 //! orientation it had `Δt` later, a lag of `ω·Δt` along its circle. Frames cannot tell a speed
 //! from its aliases (`apparent + n·fold` per frame), but the shear follows the true ω, sign
-//! included: it tells a fan turning 90° a frame forwards from one turning 30° backwards.
+//! included.
 //!
 //! The shear is read between frames. Turned back by the apparent motion (any alias turns the
 //! picture alike), two frames show the same object at the same angles, each point of it
@@ -130,13 +130,13 @@ pub fn rolling_shutter_shear(
         .map(|f| apparent.rotation_between(apparent.t_ref, f.t_s))
         .collect();
     let pairs = frame_pairs(&turns);
+    if pairs.is_empty() {
+        return None;
+    }
     // Every frame that is in a pair, in order: the pairs index into this list.
     let mut used: Vec<usize> = pairs.iter().flat_map(|&(i, j)| [i, j]).collect();
     used.sort_unstable();
     used.dedup();
-    if pairs.is_empty() {
-        return None;
-    }
     let slot = |frame: usize| used.partition_point(|&u| u < frame);
     let scene = static_scene(&used.iter().map(|&i| &frames[i]).collect::<Vec<_>>());
     let max_shift = (MAX_SHIFT_DEG.min(0.45 * fold_deg) * ANGLES as f64 / 360.0) as usize;
@@ -266,10 +266,10 @@ fn pair_shear(
         })
         .filter(|&(_, shift)| (shift - static_shift_deg).abs() > STATIC_MATCH_DEG)
         .collect();
-    let (slope, intercept, _) = line_fit(&points)?;
+    let line = sector_line(&points)?;
     let residuals: Vec<f64> = points
         .iter()
-        .map(|p| (p.1 - intercept - slope * p.0).abs())
+        .map(|p| (p.1 - line.intercept - line.slope * p.0).abs())
         .collect();
     let limit = (3.0 * 1.4826 * median_of(&residuals)?).max(MIN_OUTLIER_DEG);
     let kept: Vec<(f64, f64)> = points
@@ -278,27 +278,45 @@ fn pair_shear(
         .filter(|(_, r)| **r <= limit)
         .map(|(p, _)| *p)
         .collect();
-    let (slope, _, spread) = line_fit(&kept)?;
-    Some((slope, spread))
+    let line = sector_line(&kept)?;
+    Some((line.slope, line.sxx))
 }
 
-/// Least-squares line `y = c + s·x` through the points: (s, c, Σ(x − x̄)²); `None` for too
-/// few points or too little spread in x to tell a slope.
-fn line_fit(points: &[(f64, f64)]) -> Option<(f64, f64, f64)> {
-    if points.len() < MIN_SECTORS {
-        return None;
-    }
+/// A least-squares line `y = intercept + slope·x`, with what its standard errors need.
+struct Line {
+    slope: f64,
+    intercept: f64,
+    mean_x: f64,
+    /// Σ(x − x̄)².
+    sxx: f64,
+}
+
+/// The least-squares line through the points; `None` when their x do not spread.
+fn line_fit(points: &[(f64, f64)]) -> Option<Line> {
     let n = points.len() as f64;
     let mean_x = points.iter().map(|p| p.0).sum::<f64>() / n;
     let mean_y = points.iter().map(|p| p.1).sum::<f64>() / n;
     let sxx: f64 = points.iter().map(|p| (p.0 - mean_x).powi(2)).sum();
     let sxy: f64 = points.iter().map(|p| (p.0 - mean_x) * (p.1 - mean_y)).sum();
-    // Readout fractions spread by less than this tell nothing about the slope.
-    if sxx <= 1e-3 {
+    if sxx.is_nan() || sxx <= 0.0 {
         return None;
     }
     let slope = sxy / sxx;
-    Some((slope, mean_y - slope * mean_x, sxx))
+    Some(Line {
+        slope,
+        intercept: mean_y - slope * mean_x,
+        mean_x,
+        sxx,
+    })
+}
+
+/// A pair's line through its sectors' `(f′ − f, shift)`: `None` for too few sectors, or
+/// readout fractions spread too little to tell a slope.
+fn sector_line(points: &[(f64, f64)]) -> Option<Line> {
+    if points.len() < MIN_SECTORS {
+        return None;
+    }
+    line_fit(points).filter(|line| line.sxx > 1e-3)
 }
 
 /// Shift (samples, refined between them) that best matches `later` around `centre` to
@@ -407,30 +425,17 @@ fn combine(rings: &[(f64, f64)]) -> Option<Shear> {
         return None;
     }
     let n = rings.len() as f64;
-    let xs: Vec<f64> = rings.iter().map(|(r, _)| r.powi(-2)).collect();
-    let mean_x = xs.iter().sum::<f64>() / n;
-    let mean_u = rings.iter().map(|(_, u)| u).sum::<f64>() / n;
-    let sxx: f64 = xs.iter().map(|x| (x - mean_x).powi(2)).sum();
-    let sxu: f64 = xs
+    let points: Vec<(f64, f64)> = rings.iter().map(|&(r, u)| (r.powi(-2), u)).collect();
+    let line = line_fit(&points)?;
+    let rss: f64 = points
         .iter()
-        .zip(rings)
-        .map(|(x, (_, u))| (x - mean_x) * (u - mean_u))
-        .sum();
-    if sxx.is_nan() || sxx <= 0.0 {
-        return None;
-    }
-    let b = sxu / sxx;
-    let u = mean_u - b * mean_x;
-    let rss: f64 = xs
-        .iter()
-        .zip(rings)
-        .map(|(x, (_, ur))| (ur - u - b * x).powi(2))
+        .map(|(x, u)| (u - line.intercept - line.slope * x).powi(2))
         .sum();
     // The intercept's standard error: σ²·(1/n + x̄²/Sxx), σ² from the residuals.
     let variance = rss / (n - 2.0);
-    let error_deg = (variance * (1.0 / n + mean_x * mean_x / sxx)).sqrt();
+    let error_deg = (variance * (1.0 / n + line.mean_x * line.mean_x / line.sxx)).sqrt();
     Some(Shear {
-        readout_turn_deg: u,
+        readout_turn_deg: line.intercept,
         error_deg,
     })
 }
