@@ -511,13 +511,15 @@ fn a_translucent_fan_over_a_housing_is_ambiguous_until_hints_decide() {
 }
 
 #[test]
-fn with_the_exposure_time_motion_blur_picks_a_fans_speed_past_the_sampling_limit() {
+fn with_the_exposure_time_motion_blur_rules_out_a_fans_slow_alias() {
     // 900 RPM at 60 fps: 90°/frame of a 3-blade fan looks like 30°/frame backwards (300 RPM),
-    // but the shutter, open half the frame, smears the blades over 45°.
+    // but the shutter, open half the frame, smears the blades over 45°, which 300 RPM cannot
+    // leave. 1500 RPM backwards smears them over 75°: the negative of a 45° smear on a 120°
+    // pitch, so the blur cannot tell it from 900.
     let spec = half_shutter_fan_at_900(60);
     let m = measure(&spec, &MeasureOptions::default());
     assert_truth_among_candidates(&m, 900.0);
-    assert_motion_blur_decides_900(&spec);
+    assert_motion_blur_rules_out_300(&spec);
 }
 
 /// A 3-blade fan at 900 RPM, 60 fps, its shutter open half of each frame.
@@ -533,8 +535,9 @@ fn half_shutter_fan_at_900(frames: usize) -> SynthSpec {
     }
 }
 
-/// Given its exposure time, the fan's blur settles 900 RPM.
-fn assert_motion_blur_decides_900(spec: &SynthSpec) {
+/// Given its exposure time, the fan's blur rules out 300 RPM and puts 900 first, with the
+/// 1500 RPM its blur cannot tell apart.
+fn assert_motion_blur_rules_out_300(spec: &SynthSpec) {
     let timed = measure(
         spec,
         &MeasureOptions {
@@ -542,9 +545,20 @@ fn assert_motion_blur_decides_900(spec: &SynthSpec) {
             ..MeasureOptions::default()
         },
     );
-    assert_eq!(timed.status, Status::Ok, "{timed:?}");
-    assert_eq!(timed.decided_by, Some(DecidedBy::MotionBlur));
-    assert!(relative_error(&timed, 900.0) < 0.002, "{timed:?}");
+    assert_eq!(timed.status, Status::Ambiguous, "{timed:?}");
+    assert!(timed.flags.contains(&Flag::Aliased), "{timed:?}");
+    assert!(
+        relative_error(&timed, 900.0) < 0.002,
+        "900 RPM leads: {timed:?}"
+    );
+    let rank = |rpm: f64| {
+        timed
+            .candidates
+            .iter()
+            .position(|c| (c.rpm - rpm).abs() < 1.0)
+    };
+    assert_eq!(rank(1500.0), Some(1), "{:?}", timed.candidates);
+    assert!(rank(300.0) > rank(1500.0), "{:?}", timed.candidates);
 }
 
 #[test]
@@ -552,7 +566,30 @@ fn the_blur_is_read_when_the_window_holds_a_whole_turn_every_four_frames() {
     // The same fan over 1.5 s: the window's 64 frames, sampled every 4th, would all show the
     // fan at one orientation (90°/frame × 4 = 360°), so no blur was read and 300 RPM came out
     // `ok` despite the exposure time.
-    assert_motion_blur_decides_900(&half_shutter_fan_at_900(90));
+    assert_motion_blur_rules_out_300(&half_shutter_fan_at_900(90));
+}
+
+#[test]
+fn a_blur_past_half_the_blade_pitch_is_read_as_its_mirror_and_leaves_the_answer_open() {
+    // 900 RPM at 60 fps, 5 blades (72° pitch), the shutter open half the frame: a 45° smear,
+    // the negative of the 27° one that 540 RPM backwards would leave. The blur rules out the
+    // slow 180 RPM but cannot choose between the two; it once answered `ok` 540.
+    let spec = SynthSpec {
+        exposure_frac: 0.5,
+        ..rotor(fan(5, BladeWidth::Normal, false, false), 900.0, 60.0, 60)
+    };
+    let m = measure(
+        &spec,
+        &MeasureOptions {
+            exposure_s: Some(0.5 / 60.0),
+            ..MeasureOptions::default()
+        },
+    );
+    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    let rank = |rpm: f64| m.candidates.iter().position(|c| (c.rpm - rpm).abs() < 1.0);
+    assert!(matches!(rank(900.0), Some(0 | 1)), "{:?}", m.candidates);
+    assert!(matches!(rank(540.0), Some(0 | 1)), "{:?}", m.candidates);
+    assert!(rank(180.0) > rank(900.0), "{:?}", m.candidates);
 }
 
 #[test]

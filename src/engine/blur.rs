@@ -302,13 +302,17 @@ fn is_half_period(lag_deg: f64, order: u32) -> bool {
     (fold(lag_deg, order) - half_period).abs() <= HALF_PERIOD_TOLERANCE * half_period
 }
 
-/// A lag of a k-fold pattern's autocorrelation folded into 0..=180°/k: the curve repeats
-/// every 360°/k and is even, so a blur of b shows at b, 360°/k − b, 360°/k + b, … alike
-/// (an arc beyond half the period is read as its mirror).
+/// A lag of a k-fold pattern's autocorrelation folded into 0..=180°/k: see [`fold_arc`].
 fn fold(lag_deg: f64, order: u32) -> f64 {
-    let period = 360.0 / order as f64;
-    let phase = lag_deg.rem_euclid(period);
-    phase.min(period - phase)
+    fold_arc(lag_deg, 360.0 / order as f64)
+}
+
+/// An arc folded into 0..=period/2. The autocorrelation of a pattern that repeats every
+/// `period_deg` repeats too and is even, so a blur of b shows at b, period − b, period + b,
+/// … alike (an arc beyond half the period is read as its mirror).
+pub(crate) fn fold_arc(arc_deg: f64, period_deg: f64) -> f64 {
+    let phase = arc_deg.rem_euclid(period_deg);
+    phase.min(period_deg - phase)
 }
 
 #[cfg(test)]
@@ -377,6 +381,21 @@ pub(crate) mod tests {
             (blur.arc_deg - truth).abs() <= 0.25 * truth,
             "true {truth:.1}°: {blur:?}"
         );
+    }
+
+    #[test]
+    fn arcs_fold_into_half_a_period() {
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-9;
+        // A 3-blade pattern: 45°, its mirror 75° and a whole pitch more, 165°, read alike.
+        assert!(close(fold_arc(45.0, 120.0), 45.0));
+        assert!(close(fold_arc(75.0, 120.0), 45.0));
+        assert!(close(fold_arc(165.0, 120.0), 45.0));
+        assert!(close(fold_arc(240.0, 120.0), 0.0));
+        // 5 blades: a 45° smear reads as 27°.
+        assert!(close(fold_arc(45.0, 72.0), 27.0));
+        // No symmetry: only arcs past half a turn fold.
+        assert!(close(fold_arc(10.0, 360.0), 10.0));
+        assert!(close(fold_arc(350.0, 360.0), 10.0));
     }
 
     #[test]

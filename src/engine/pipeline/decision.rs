@@ -14,6 +14,7 @@ use crate::engine::alias::{
     apparent_step, ladder, symmetry_from_all_copies, symmetry_from_offsets,
 };
 use crate::engine::angle::TrackRate;
+use crate::engine::blur::fold_arc;
 use crate::engine::estimate::Hypothesis;
 use crate::engine::shutter::Shear;
 use crate::engine::stats::wrap_period;
@@ -229,7 +230,7 @@ fn limit_note(
 ) -> String {
     if let Some(slowest) = excluded.filter(|r| !r.blur_allows) {
         format!(
-            "the blur within a frame ({:.0}°) is more than the object could turn at {:.0} RPM, \
+            "the blur within a frame ({:.0}°) does not fit the exposure time at {:.0} RPM, \
              the slowest speed that fits the frames: it turns faster than they show",
             cues.blur_arc_deg.unwrap_or(0.0),
             slowest.rpm()
@@ -509,7 +510,7 @@ fn rungs(
 ) -> Vec<Rung> {
     let dt = cues.frame_interval;
     let measured_step = chosen.model.omega * dt;
-    let allows = |rate: f64| blur_allows(rate, cues);
+    let allows = |rate: f64| blur_allows(rate, fold_deg, cues);
     let shear_allows = |rate: f64| shear.is_none_or(|s| s.allows(rate));
     // Whole turns apart, to rounding (a remainder just under 360° is a whole turn too).
     let whole_turns = |step: f64| {
@@ -549,11 +550,19 @@ fn rungs(
 /// Whether a speed could have left the blur measured within a frame while the shutter was
 /// open for the reported exposure time (the blur is only weighed with one: sharp texture can
 /// read as a weak blur).
-fn blur_allows(rate_deg_s: f64, cues: &Cues<'_>) -> bool {
+///
+/// For an object that looks the same every `fold_deg` the arcs are compared folded into
+/// 0..=fold/2: blurred by `fold − b` its picture is the negative of the one blurred by
+/// `b` (a box of `fold − b` is the whole fold less a box of `b`), so bright blades smeared
+/// over `b` look like dark ones smeared over `fold − b`, and a whole fold more smears every
+/// point alike. Which is which would take knowing whether the blades are brighter than what
+/// shows between them.
+fn blur_allows(rate_deg_s: f64, fold_deg: f64, cues: &Cues<'_>) -> bool {
     let (Some(arc), Some(open_s)) = (cues.blur_arc_deg, cues.options.exposure_s) else {
         return true;
     };
-    let expected = rate_deg_s.abs() * open_s.min(cues.frame_interval);
+    let expected = fold_arc(rate_deg_s.abs() * open_s.min(cues.frame_interval), fold_deg);
+    let arc = fold_arc(arc, fold_deg);
     let tolerance = BLUR_SLACK * expected.max(arc) + 1.0;
     (arc - expected).abs() <= tolerance
 }
