@@ -620,6 +620,50 @@ fn the_rolling_shutter_rules_out_a_fans_slow_backward_alias() {
 }
 
 #[test]
+fn a_twelve_spoke_wheel_is_settled_by_its_frames() {
+    // 90 RPM at 60 fps: 9°/frame of 12 thin spokes 30° apart; the next look-alike speed
+    // turns 21°/frame the other way. The picture's own symmetry reads as 6 at its angular
+    // resolution, the 12 equally good turned copies say 12.
+    let m = measure(&twelve_spoke_wheel(0.0, 7), &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ok, "{m:?}");
+    assert_eq!(m.decided_by, Some(DecidedBy::Frames));
+    assert_eq!(m.diagnostics.symmetry_order, 12, "{m:?}");
+    assert!(relative_error(&m, 90.0) < 0.002, "{m:?}");
+}
+
+#[test]
+fn a_rolling_shutters_shear_is_undone_before_a_spoked_wheel_is_measured() {
+    // A 20 ms readout shears the wheel by 10.8°: each thin spoke moves by its own amount,
+    // and the match followed some of them (the answer came out `ok` 2.6 % slow) until the
+    // shear was undone. Over two backgrounds the speed leads to a fifth of a percent.
+    for background_seed in [2, 7] {
+        let m = measure(
+            &twelve_spoke_wheel(0.02, background_seed),
+            &MeasureOptions::default(),
+        );
+        assert!(relative_error(&m, 90.0) < 0.002, "{m:?}");
+        assert!(
+            m.status != Status::Ok || m.diagnostics.symmetry_order == 12,
+            "{m:?}"
+        );
+    }
+}
+
+/// A 12-spoke wheel at 90 RPM filmed at 60 fps, its rows read out over `readout_s`.
+fn twelve_spoke_wheel(readout_s: f64, background_seed: u64) -> SynthSpec {
+    let spokes = Pattern::Spokes {
+        spokes: 12,
+        seed: 1,
+        valve: false,
+    };
+    SynthSpec {
+        readout_s,
+        background_seed,
+        ..rotor(spokes, 90.0, 60.0, 60)
+    }
+}
+
+#[test]
 fn a_rolling_shutter_leaves_a_slow_disc_settled_by_its_frames() {
     // 60 RPM counter-clockwise, a 30 ms readout: the shear (about 11°) agrees with the slow
     // speed, which the frames settle on their own.

@@ -9,6 +9,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftPlanner};
 
+use super::decode::Readout;
 use super::image::{Channel, Frame};
 use super::rectify::PlaneMap;
 use super::stats::parabolic_peak_offset;
@@ -24,7 +25,41 @@ pub struct PolarGrid {
     pub rings: usize,
     /// Samples around each ring (a power of two keeps the FFTs fast).
     pub angles: usize,
+    /// A rolling shutter's shear to undo, when one was measured.
+    pub shear: Option<RowShear>,
 }
+
+/// How a rolling shutter shears a turning object: each row is read a little later than the
+/// one before, so a point imaged `d` pixels along the readout from the axis shows the object
+/// turned a further `turn_deg · d / span` (`turn_deg` = ω·τ, the turn during one readout).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RowShear {
+    pub readout: Readout,
+    pub turn_deg: f64,
+}
+
+impl RowShear {
+    /// Where the object's point at plane angle `angle` (radians) and `radius`, as it was when
+    /// the axis's row was read, is imaged: at the angle it has turned to by the time its own
+    /// row is read. The row depends on the answer, so it is found by fixed-point steps (the
+    /// shear moves a point by a fraction of its own turn).
+    fn image_of(&self, map: &PlaneMap, radius: f64, angle: f64) -> (f64, f64) {
+        let axis = map.to_image(0.0, 0.0);
+        let per_px = self.turn_deg.to_radians() / self.readout.span_px;
+        let mut at = map.to_image(radius * angle.cos(), radius * angle.sin());
+        for _ in 0..SHEAR_STEPS {
+            let along = (at.0 - axis.0) * self.readout.direction.0
+                + (at.1 - axis.1) * self.readout.direction.1;
+            let turned = angle + per_px * along;
+            at = map.to_image(radius * turned.cos(), radius * turned.sin());
+        }
+        at
+    }
+}
+
+/// Fixed-point steps for [`RowShear::image_of`]: each shrinks the error by the shear's turn
+/// across the object (a fraction of a radian for any phone's readout at filmable speeds).
+const SHEAR_STEPS: usize = 3;
 
 /// Relative weight of the two colour channels against luma: coloured markers on an
 /// otherwise symmetric object are what tell its arms apart.
@@ -217,9 +252,17 @@ impl PolarCorrelator {
         let positions = (0..grid.rings)
             .flat_map(|ring| {
                 let radius = ring_radius(&grid, ring);
-                directions
-                    .iter()
-                    .map(move |&(sin, cos)| grid.map.to_image(radius * cos, radius * sin))
+                let directions = &directions;
+                (0..grid.angles).map(move |i| match grid.shear {
+                    Some(shear) => {
+                        let angle = std::f64::consts::TAU * i as f64 / grid.angles as f64;
+                        shear.image_of(&grid.map, radius, angle)
+                    }
+                    None => {
+                        let (sin, cos) = directions[i];
+                        grid.map.to_image(radius * cos, radius * sin)
+                    }
+                })
             })
             .collect();
         Self {
@@ -579,6 +622,7 @@ mod tests {
             ring: (0.2, 0.95),
             rings: 24,
             angles: 512,
+            shear: None,
         })
     }
 
@@ -596,6 +640,42 @@ mod tests {
             );
             assert!(best.score > 0.95, "{best:?}");
         }
+    }
+
+    #[test]
+    fn a_rolling_shutters_shear_undone_leaves_frames_that_are_turned_copies() {
+        // Rows read top to bottom over 200 px, the object turning 30° during the readout: a
+        // point d px below the axis shows it turned a further 30°·d/200.
+        let centre = (100.0, 100.0);
+        let readout = Readout {
+            direction: (0.0, 1.0),
+            span_px: 200.0,
+        };
+        let sheared = |rotation: f64| {
+            polar_frame(200, centre, move |r, phi| {
+                let d = r * phi.sin();
+                texture(rotation + 30.0 * d / 200.0)(r, phi)
+            })
+        };
+        let (a, b) = (sheared(0.0), sheared(20.0));
+        let shift = |correlator: &PolarCorrelator| {
+            let correlation =
+                correlator.correlate(&correlator.spectra(&a), &correlator.spectra(&b));
+            peaks(&correlation, 1, 5.0)[0]
+        };
+        let plain = shift(&correlator(centre));
+        let undone = shift(&PolarCorrelator::new(PolarGrid {
+            shear: Some(RowShear {
+                readout,
+                turn_deg: 30.0,
+            }),
+            ..correlator(centre).grid
+        }));
+        assert!((undone.shift_deg - 20.0).abs() < 0.01, "{undone:?}");
+        assert!(undone.score > 0.9999, "{undone:?}");
+        // Sampled straight, the sheared frames are no turned copies: the match is pulled.
+        assert!((plain.shift_deg - 20.0).abs() > 0.1, "{plain:?}");
+        assert!(plain.score < 0.999, "{plain:?}");
     }
 
     #[test]

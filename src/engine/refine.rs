@@ -12,7 +12,7 @@
 
 use super::image::{Frame, Plane};
 use super::locate::temporal_spread;
-use super::polar::directions;
+use super::polar::{RowShear, directions};
 use super::rectify::PlaneMap;
 use super::types::EllipseParams;
 
@@ -144,10 +144,13 @@ pub fn refine_axis(
 /// (their difference pictures, so nothing static takes part) under the perspective map of the
 /// outline: on a grid inside the outline, then polished. Returns the outline (unchanged) with
 /// it. Slower than [`refine_axis`] but judged by the very thing the measurement relies on; `None` when the clip turns too little between frames.
+///
+/// `shear`: a rolling shutter's shear to undo (see [`RowShear`]).
 pub fn geometry_by_agreement(
     frames: &[Frame],
     outline: &EllipseParams,
     rate_deg_s: f64,
+    shear: Option<RowShear>,
 ) -> Option<(EllipseParams, (f64, f64))> {
     use super::polar::{PolarCorrelator, PolarGrid, peaks};
     if frames.len() < 8 {
@@ -184,6 +187,7 @@ pub fn geometry_by_agreement(
             ring: (0.3, 0.95),
             rings: detail.rings,
             angles: detail.angles,
+            shear,
         });
         let total: f64 = pairs
             .iter()
@@ -382,7 +386,7 @@ mod tests {
             b: truth.semi_minor_px,
             theta: truth.major_axis_rad,
         };
-        let (outline, axis) = geometry_by_agreement(&frames, &guess, 6.0 * 85.0).unwrap();
+        let (outline, axis) = geometry_by_agreement(&frames, &guess, 6.0 * 85.0, None).unwrap();
         assert!(
             (axis.0 - truth.centre_px.0).abs() < 1.0 && (axis.1 - truth.centre_px.1).abs() < 1.0,
             "{axis:?} vs {:?}",
@@ -403,6 +407,6 @@ mod tests {
             b: truth.semi_minor_px,
             theta: truth.major_axis_rad,
         };
-        assert!(geometry_by_agreement(&frames, &guess, 0.0).is_none());
+        assert!(geometry_by_agreement(&frames, &guess, 0.0, None).is_none());
     }
 }

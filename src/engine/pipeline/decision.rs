@@ -461,7 +461,9 @@ fn ladder_fold(
     let look_alike = symmetry_from_offsets(&offsets, SAME_RUNG_DEG)
         .or_else(|| symmetry_from_all_copies(&all_offsets, SAME_RUNG_DEG))
         .unwrap_or(1);
-    if look_alike > picture && picture == 1 {
+    // Equally good copies at a finer spacing than the picture shows prove the finer symmetry
+    // (thin spokes judged at the picture's resolution can read as half their count).
+    if look_alike > picture && look_alike.is_multiple_of(picture) {
         return (360.0 / look_alike as f64, FoldSource::LookAlikes);
     }
     match picture {

@@ -4,12 +4,14 @@
 use std::time::Instant;
 
 use super::polar_pass::{JUDGING_DETAIL, MEASURING_DETAIL, PolarOutcome, polar_spectra, run_polar};
+use super::row_shear::{FoundShear, ShearSearch};
 use super::timeline::Timeline;
 use super::tracks::{TracksOutcome, tracks_geometry};
 use super::{FACE_ON_RATIO, Timings, ms};
+use crate::engine::decode::Readout;
 use crate::engine::estimate::CorrelationCache;
 use crate::engine::locate::SweptRegion;
-use crate::engine::polar::{PolarCorrelator, PolarSpectra};
+use crate::engine::polar::{PolarCorrelator, PolarSpectra, RowShear};
 use crate::engine::rectify::PlaneMap;
 use crate::engine::refine::{geometry_by_agreement, refine_axis};
 use crate::engine::types::{EllipseParams, MeasureOptions};
@@ -48,9 +50,11 @@ struct Judge<'a> {
     best: Option<GeometryAttempt>,
     /// Time spent in the polar passes themselves (counted as the angle stage).
     polar_ms: f64,
+    /// The rolling shutter's shear undone in every attempt, in the branch that undoes one.
+    shear: Option<RowShear>,
 }
 
-impl Judge<'_> {
+impl<'a> Judge<'a> {
     fn attempt(&mut self, outline: EllipseParams, axis: (f64, f64)) {
         let judging = Instant::now();
         let Some(map) = PlaneMap::from_ellipse_and_axis(&outline, axis) else {
@@ -63,6 +67,7 @@ impl Judge<'_> {
             map.plane_radius(&outline),
             self.timeline.window_frames(),
             JUDGING_DETAIL,
+            self.shear,
         );
         let window_diff_times = &self.timeline.diff_times[self.timeline.diff_window.clone()];
         let started = Instant::now();
@@ -107,15 +112,44 @@ impl Judge<'_> {
         }
     }
 
+    /// The rolling shutter's shear on the best geometry so far, when the frames agree clearly
+    /// better with it undone.
+    fn search_shear(&self, readout: Option<Readout>) -> Option<FoundShear> {
+        let best = self.best.as_ref()?;
+        ShearSearch {
+            timeline: self.timeline,
+            options: self.options,
+            map: best.map,
+            radius_px: best.map.plane_radius(&best.outline),
+            readout: readout?,
+            unsheared_score: best.score,
+            rate_deg_s: best.rough_rate()?,
+        }
+        .run()
+    }
+
+    /// The best geometry judged again with `found` undone, and the axis searched by agreement
+    /// from it (a shear pulls the axis to where sheared frames agree best).
+    fn sheared_branch(&self, found: FoundShear) -> Judge<'a> {
+        let mut branch = Judge {
+            timeline: self.timeline,
+            options: self.options,
+            best: None,
+            polar_ms: 0.0,
+            shear: Some(found.shear),
+        };
+        if let Some(best) = &self.best {
+            branch.attempt(best.outline, best.axis);
+        }
+        branch.try_agreement();
+        branch
+    }
+
     /// Under perspective the axis does not image at the outline's centre: search it (and
     /// polish the outline) by how well frames agree, starting from the best candidate and its
     /// speed (a rough one will do to choose frame pairs).
     fn try_axis_searches(&mut self) {
-        let rough = self
-            .best
-            .as_ref()
-            .and_then(|b| Some((b.outline, b.rough_rate()?)));
-        let Some((outline, rate)) = rough else {
+        let Some((outline, rate)) = self.best_outline_and_rate() else {
             return;
         };
         let search = Instant::now();
@@ -124,12 +158,49 @@ impl Judge<'_> {
         if let Some(axis) = concentric {
             self.attempt(outline, axis);
         }
+        self.try_agreement();
+    }
+
+    /// The axis where the frames agree best (with the shear undone, once found: a shear pulls
+    /// the axis to where sheared frames agree best).
+    fn try_agreement(&mut self) {
+        let Some((outline, rate)) = self.best_outline_and_rate() else {
+            return;
+        };
         let search = Instant::now();
-        let agreeing = geometry_by_agreement(self.timeline.window_frames(), &outline, rate);
+        let agreeing =
+            geometry_by_agreement(self.timeline.window_frames(), &outline, rate, self.shear);
         tracing::debug!(ms = ms(search), "axis by agreement");
         if let Some((outline, axis)) = agreeing {
             self.attempt(outline, axis);
         }
+    }
+
+    fn best_outline_and_rate(&self) -> Option<(EllipseParams, f64)> {
+        let best = self.best.as_ref()?;
+        Some((best.outline, best.rough_rate()?))
+    }
+}
+
+/// The sheared branch's best geometry where it keeps the speed of the unsheared one (see
+/// [`FoundShear::keeps_speed`]), else the unsheared one.
+fn unsheared_or_sheared(
+    unsheared: GeometryAttempt,
+    sheared: Option<(Judge<'_>, FoundShear)>,
+) -> (GeometryAttempt, Option<RowShear>) {
+    let Some((branch, found)) = sheared else {
+        return (unsheared, None);
+    };
+    let rate = unsheared.rough_rate();
+    match branch.best {
+        Some(best)
+            if best.rough_rate().zip(rate).is_some_and(|(sheared, plain)| {
+                found.keeps_speed(sheared) && found.keeps_speed(plain)
+            }) =>
+        {
+            (best, Some(found.shear))
+        }
+        _ => (unsheared, None),
     }
 }
 
@@ -144,6 +215,7 @@ pub(super) fn choose_geometry(
     swept: Option<&SweptRegion>,
     tracks: Option<&TracksOutcome>,
     options: &MeasureOptions,
+    readout: Option<Readout>,
     timings: &mut Timings,
 ) -> Option<ChosenGeometry> {
     let mut candidates: Vec<(EllipseParams, (f64, f64))> = Vec::new();
@@ -164,21 +236,33 @@ pub(super) fn choose_geometry(
         options,
         best: None,
         polar_ms: 0.0,
+        shear: None,
     };
     for (outline, axis) in candidates {
         judge.attempt(outline, axis);
     }
     judge.try_face_on_circle();
+    // A shear found before the axis searches (which it pulls) or after them (when only the
+    // searched axis shows it) is followed in a branch of its own.
+    let early = judge.search_shear(readout);
+    let mut sheared = early.map(|found| (judge.sheared_branch(found), found));
     judge.try_axis_searches();
-    timings.insert("rectify", ms(stage) - judge.polar_ms);
-    timings.insert("angle", judge.polar_ms);
-    let best = judge.best?;
+    if sheared.is_none() {
+        sheared = judge
+            .search_shear(readout)
+            .map(|found| (judge.sheared_branch(found), found));
+    }
+    let polar_ms = judge.polar_ms + sheared.as_ref().map_or(0.0, |(b, _)| b.polar_ms);
+    timings.insert("rectify", ms(stage) - polar_ms);
+    timings.insert("angle", polar_ms);
+    let (best, shear) = unsheared_or_sheared(judge.best?, sheared);
     let started = Instant::now();
     let (correlator, spectra) = polar_spectra(
         best.map,
         best.map.plane_radius(&best.outline),
         &timeline.frames,
         MEASURING_DETAIL,
+        shear,
     );
     timings.add("angle", ms(started));
     Some(ChosenGeometry {

@@ -20,6 +20,7 @@ mod geometry;
 mod intake;
 mod methods;
 mod polar_pass;
+mod row_shear;
 mod series;
 mod timeline;
 mod tracks;
@@ -279,6 +280,7 @@ impl Engine {
                 swept.as_ref(),
                 tracks.as_ref(),
                 options,
+                readout,
                 &mut timings,
             )
         } else {

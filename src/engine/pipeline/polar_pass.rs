@@ -7,7 +7,8 @@ use super::{POLAR_RING, SYMMETRY_THRESHOLD};
 use crate::engine::estimate::{CorrelationCache, Hypothesis, follow, initial_rates};
 use crate::engine::image::Frame;
 use crate::engine::polar::{
-    self, Channels, PolarCorrelator, PolarGrid, PolarSpectra, difference_spectra, symmetry_score,
+    self, Channels, PolarCorrelator, PolarGrid, PolarSpectra, RowShear, difference_spectra,
+    symmetry_score,
 };
 use crate::engine::rectify::PlaneMap;
 use crate::engine::stats::median;
@@ -42,6 +43,7 @@ pub(super) fn polar_spectra(
     radius_px: f64,
     frames: &[Frame],
     PolarDetail(rings, angles): PolarDetail,
+    shear: Option<RowShear>,
 ) -> (PolarCorrelator, Vec<PolarSpectra>) {
     let correlator = PolarCorrelator::new(PolarGrid {
         map,
@@ -49,6 +51,7 @@ pub(super) fn polar_spectra(
         ring: POLAR_RING,
         rings,
         angles,
+        shear,
     });
     let spectra = difference_spectra(&correlator, frames);
     (correlator, spectra)

@@ -1,0 +1,185 @@
+//! The rolling shutter's shear, found by how well the frames agree once it is undone.
+//!
+//! A phone reads its rows one after another, so a turning object is imaged turned a little
+//! further on every later row: each frame is the object sheared by the same `u = ω·τ` (the
+//! turn during one readout). The frames are then not turned copies of each other, and the
+//! polar match between them is pulled: thin parts (spokes, thin blades) each move by their
+//! own amount, and the match follows some of them rather than their mean (a 12-spoke wheel at
+//! 90 RPM with a 20 ms readout came out 2.6 % slow). Sampled along the shear instead
+//! ([`RowShear`]), the frames are turned copies again and agree best.
+//!
+//! The search walks `u` from no shear in the sense the object turns and keeps the best, only
+//! when the frames agree clearly better with it and at the same speed: undoing a shear
+//! refines a speed, it never chooses one.
+
+use super::polar_pass::{JUDGING_DETAIL, polar_spectra, run_polar};
+use super::timeline::Timeline;
+use crate::engine::decode::Readout;
+use crate::engine::estimate::CorrelationCache;
+use crate::engine::polar::RowShear;
+use crate::engine::rectify::PlaneMap;
+use crate::engine::types::MeasureOptions;
+
+/// The longest readout a phone takes (s): the shear is searched up to the turn the apparent
+/// speed makes in it.
+const LONGEST_READOUT_S: f64 = 0.04;
+/// The first step of the walk, as a readout (s): mid-range for phones.
+const PROBE_READOUT_S: f64 = 0.015;
+/// Below this many degrees over the longest readout the shear moves the object's parts by
+/// under a degree: nothing to undo.
+const MIN_SEARCH_DEG: f64 = 2.0;
+/// Searched no further: a walk from no shear finds a larger one unreliably (the frames match
+/// at no nearby shear), and a wide warp finds chance agreement on a poorly followed clip.
+const MAX_SEARCH_DEG: f64 = 30.0;
+/// A shear is undone only when the frames agree this much better with it (relative): a
+/// global shutter's frames agree best with none, and on a poorly followed clip any warp gains
+/// some 10–15 % by chance, while undoing a thin-spoked wheel's shear gains 50–90 %.
+const MIN_GAIN: f64 = 0.2;
+
+/// How far (relative) the speed may move when a shear is undone.
+const SAME_SPEED: f64 = 0.05;
+
+/// A shear worth undoing.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct FoundShear {
+    pub shear: RowShear,
+    /// The speed (deg/s) it was found at.
+    rate_deg_s: f64,
+}
+
+impl FoundShear {
+    /// Whether a hypothesis's speed is the one the shear was found at: undoing a shear
+    /// refines the speed, it does not choose it (on a poorly followed clip a warp, or a
+    /// geometry judged through it, that happens to favour another hypothesis is no shear).
+    pub(super) fn keeps_speed(&self, rate_deg_s: f64) -> bool {
+        same_speed(rate_deg_s, self.rate_deg_s)
+    }
+}
+
+fn same_speed(rate_deg_s: f64, reference_deg_s: f64) -> bool {
+    (rate_deg_s - reference_deg_s).abs() <= SAME_SPEED * reference_deg_s.abs()
+}
+
+/// What the search judges agreement on: the chosen geometry over the window's frames.
+pub(super) struct ShearSearch<'a> {
+    pub timeline: &'a Timeline,
+    pub options: &'a MeasureOptions,
+    pub map: PlaneMap,
+    pub radius_px: f64,
+    pub readout: Readout,
+    /// The best hypothesis's score and speed (deg/s) with no shear undone.
+    pub unsheared_score: f64,
+    pub rate_deg_s: f64,
+}
+
+impl ShearSearch<'_> {
+    /// The shear to undo, when the frames agree clearly better with it undone.
+    pub(super) fn run(&self) -> Option<FoundShear> {
+        let reach = (self.rate_deg_s.abs() * LONGEST_READOUT_S).min(MAX_SEARCH_DEG);
+        if !(reach >= MIN_SEARCH_DEG && self.unsheared_score > 0.0) {
+            return None;
+        }
+        // The shear turns the way the object does: the frames' own sense is searched (an
+        // object that turns against its apparent motion, past the sampling limit, is left to
+        // the decision's shutter cue).
+        let probe = (self.rate_deg_s * PROBE_READOUT_S).clamp(-reach, reach);
+        let (mut best_u, mut best) = (probe, self.score(probe));
+        if best <= self.unsheared_score {
+            return None;
+        }
+        let mut samples = vec![(0.0, self.unsheared_score), (best_u, best)];
+        // Walk on in steps of the probe while the agreement grows.
+        while best_u.abs() + probe.abs() <= reach + 1e-9 {
+            let u = best_u + probe;
+            let score = self.score(u);
+            samples.push((u, score));
+            if score <= best {
+                break;
+            }
+            (best_u, best) = (u, score);
+        }
+        if let Some(u) = parabola_vertex(&samples, best_u, probe) {
+            let score = self.score(u);
+            if score > best {
+                (best_u, best) = (u, score);
+            }
+        }
+        tracing::debug!(
+            turn_deg = best_u,
+            score = best,
+            unsheared = self.unsheared_score,
+            "row shear"
+        );
+        let found = FoundShear {
+            shear: RowShear {
+                readout: self.readout,
+                turn_deg: best_u,
+            },
+            rate_deg_s: self.rate_deg_s,
+        };
+        (best >= self.unsheared_score * (1.0 + MIN_GAIN)).then_some(found)
+    }
+
+    /// The best hypothesis's score on the window's frames with shear `u` undone; 0 when that
+    /// hypothesis is another speed than the one the search started from (see
+    /// [`FoundShear::keeps_speed`]).
+    fn score(&self, turn_deg: f64) -> f64 {
+        let shear = RowShear {
+            readout: self.readout,
+            turn_deg,
+        };
+        let frames = self.timeline.window_frames();
+        let (correlator, spectra) = polar_spectra(
+            self.map,
+            self.radius_px,
+            frames,
+            JUDGING_DETAIL,
+            Some(shear),
+        );
+        let times = &self.timeline.diff_times[self.timeline.diff_window.clone()];
+        let outcome = run_polar(
+            &mut CorrelationCache::new(&correlator, &spectra),
+            times,
+            0..times.len(),
+            self.options,
+        );
+        outcome
+            .hypotheses
+            .first()
+            .filter(|h| same_speed(h.model.omega, self.rate_deg_s))
+            .map_or(0.0, |h| h.score)
+    }
+}
+
+/// The vertex of the parabola through the best sample and its neighbours one `step` either
+/// side, when all three were sampled and the best is a peak between them.
+fn parabola_vertex(samples: &[(f64, f64)], best_u: f64, step: f64) -> Option<f64> {
+    let step = step.abs();
+    let at = |u: f64| {
+        samples
+            .iter()
+            .find(|(v, _)| (v - u).abs() < 1e-6 * step.max(1.0))
+            .map(|s| s.1)
+    };
+    let (below, here, above) = (at(best_u - step)?, at(best_u)?, at(best_u + step)?);
+    let curvature = below - 2.0 * here + above;
+    (curvature < 0.0).then(|| best_u + 0.5 * step * (below - above) / curvature)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_parabola_through_three_samples_peaks_at_its_vertex() {
+        // s(u) = 1 − (u − 7)²/100 sampled at 0, 5 and 10.
+        let s = |u: f64| 1.0 - (u - 7.0) * (u - 7.0) / 100.0;
+        let samples = [(0.0, s(0.0)), (5.0, s(5.0)), (10.0, s(10.0))];
+        let vertex = parabola_vertex(&samples, 5.0, 5.0).unwrap();
+        assert!((vertex - 7.0).abs() < 1e-9, "{vertex}");
+        // A neighbour missing, or no peak: nothing.
+        assert_eq!(parabola_vertex(&samples[..2], 5.0, 5.0), None);
+        let rising = [(0.0, 0.0), (5.0, 1.0), (10.0, 2.0)];
+        assert_eq!(parabola_vertex(&rising, 5.0, 5.0), None);
+    }
+}
