@@ -1192,6 +1192,11 @@ components:
             symmetry_order: {type: integer}
             self_similarity_period_s: {type: [number, 'null']}
             view_angle_deg: {type: [number, 'null']}
+            rolling_shutter_turn_deg:
+              type: [number, 'null']
+              description: >-
+                Degrees the object turned while a rolling shutter read one frame out, undone
+                before the polar match; absent or null when none was found.
             notes:
               type: array
               items: {type: string}

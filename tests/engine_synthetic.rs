@@ -629,6 +629,8 @@ fn a_twelve_spoke_wheel_is_settled_by_its_frames() {
     assert_eq!(m.decided_by, Some(DecidedBy::Frames));
     assert_eq!(m.diagnostics.symmetry_order, 12, "{m:?}");
     assert!(relative_error(&m, 90.0) < 0.002, "{m:?}");
+    // A global shutter: no shear to undo.
+    assert_eq!(m.diagnostics.rolling_shutter_turn_deg, None, "{m:?}");
 }
 
 #[test]
@@ -646,6 +648,10 @@ fn a_rolling_shutters_shear_is_undone_before_a_spoked_wheel_is_measured() {
             m.status != Status::Ok || m.diagnostics.symmetry_order == 12,
             "{m:?}"
         );
+        // The shear undone: 540°/s over 20 ms is 10.8°, found by a walk in steps of 8.1°
+        // and a parabola.
+        let turn = m.diagnostics.rolling_shutter_turn_deg.unwrap_or(0.0);
+        assert!((7.0..=14.0).contains(&turn), "{turn}° for 10.8°: {m:?}");
     }
 }
 

@@ -350,6 +350,10 @@ pub struct Diagnostics {
     /// Image self-similarity period, seconds (whole-clip cross-check).
     pub self_similarity_period_s: Option<f64>,
     pub view_angle_deg: Option<f64>,
+    /// The turn (degrees) the object made while a rolling shutter read one frame out, undone
+    /// before the polar match; absent when none was found (a global shutter, a slow turn).
+    #[serde(default)]
+    pub rolling_shutter_turn_deg: Option<f64>,
     pub notes: Vec<String>,
 }
 

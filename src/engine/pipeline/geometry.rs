@@ -24,6 +24,8 @@ pub(super) struct ChosenGeometry {
     pub map: PlaneMap,
     pub correlator: PolarCorrelator,
     pub spectra: Vec<PolarSpectra>,
+    /// The rolling shutter's shear the spectra undo, when one was found.
+    pub shear: Option<RowShear>,
 }
 
 /// One geometry's polar pass.
@@ -271,5 +273,6 @@ pub(super) fn choose_geometry(
         map: best.map,
         correlator,
         spectra,
+        shear,
     })
 }

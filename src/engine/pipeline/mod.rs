@@ -453,6 +453,10 @@ impl Engine {
             .map(|g| g.axis)
             .or_else(|| object.map(|e| (e.cx, e.cy)));
         let polar_ring = geometry.as_ref().map(|g| g.correlator.grid.ring);
+        let rolling_shutter_turn_deg = geometry
+            .as_ref()
+            .and_then(|g| g.shear)
+            .map(|shear| shear.turn_deg);
         drop(cache);
         let continuation = match (geometry, answer.rate_deg_s) {
             (Some(g), Some(rate)) if options.method != Method::Tracks => Continuation::new(
@@ -486,6 +490,7 @@ impl Engine {
             symmetry_order: symmetry,
             self_similarity_period_s: period.as_ref().map(|p| p.seconds),
             view_angle_deg,
+            rolling_shutter_turn_deg,
             notes,
         };
         let measurement = Measurement {
