@@ -43,14 +43,12 @@ impl RowShear {
     /// the axis's row was read, is imaged: at the angle it has turned to by the time its own
     /// row is read. The row depends on the answer, so it is found by fixed-point steps (the
     /// shear moves a point by a fraction of its own turn).
-    fn image_of(&self, map: &PlaneMap, radius: f64, angle: f64) -> (f64, f64) {
-        let axis = map.to_image(0.0, 0.0);
-        let per_px = self.turn_deg.to_radians() / self.readout.span_px;
+    /// `axis`: where `map` images the axis.
+    fn image_of(&self, map: &PlaneMap, axis: (f64, f64), radius: f64, angle: f64) -> (f64, f64) {
+        let turn = self.turn_deg.to_radians();
         let mut at = map.to_image(radius * angle.cos(), radius * angle.sin());
         for _ in 0..SHEAR_STEPS {
-            let along = (at.0 - axis.0) * self.readout.direction.0
-                + (at.1 - axis.1) * self.readout.direction.1;
-            let turned = angle + per_px * along;
+            let turned = angle + turn * self.readout.fraction(axis, at);
             at = map.to_image(radius * turned.cos(), radius * turned.sin());
         }
         at
@@ -249,6 +247,7 @@ impl PolarCorrelator {
             .lock()
             .unwrap_or_else(|poisoned| poisoned.into_inner());
         let directions = directions(grid.angles);
+        let axis = grid.map.to_image(0.0, 0.0);
         let positions = (0..grid.rings)
             .flat_map(|ring| {
                 let radius = ring_radius(&grid, ring);
@@ -256,7 +255,7 @@ impl PolarCorrelator {
                 (0..grid.angles).map(move |i| match grid.shear {
                     Some(shear) => {
                         let angle = std::f64::consts::TAU * i as f64 / grid.angles as f64;
-                        shear.image_of(&grid.map, radius, angle)
+                        shear.image_of(&grid.map, axis, radius, angle)
                     }
                     None => {
                         let (sin, cos) = directions[i];

@@ -233,8 +233,7 @@ fn sample_ring(
         let behind = scene.get(x.round() as usize, y.round() as usize);
         let value = frame.gray.sample(x, y)? - if behind.is_nan() { 0.0 } else { behind };
         values.push(f64::from(value));
-        let along = (x - cx) * readout.direction.0 + (y - cy) * readout.direction.1;
-        readout_fraction.push(along / readout.span_px);
+        readout_fraction.push(readout.fraction((cx, cy), (x, y)));
     }
     Some(RingSamples {
         values,

@@ -180,6 +180,15 @@ pub struct Readout {
     pub span_px: f64,
 }
 
+impl Readout {
+    /// How much later than `from` the point `to` was read, as a fraction of the whole
+    /// readout (negative when earlier).
+    pub fn fraction(&self, from: (f64, f64), to: (f64, f64)) -> f64 {
+        let along = (to.0 - from.0) * self.direction.0 + (to.1 - from.1) * self.direction.1;
+        along / self.span_px
+    }
+}
+
 /// Keeps every frame.
 struct Collect(Vec<Frame>);
 

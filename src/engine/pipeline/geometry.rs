@@ -3,13 +3,12 @@
 
 use std::time::Instant;
 
-use super::polar_pass::{JUDGING_DETAIL, MEASURING_DETAIL, PolarOutcome, polar_spectra, run_polar};
+use super::polar_pass::{MEASURING_DETAIL, PolarOutcome, judge_on_window, polar_spectra};
 use super::row_shear::{FoundShear, ShearSearch};
 use super::timeline::Timeline;
 use super::tracks::{TracksOutcome, tracks_geometry};
 use super::{FACE_ON_RATIO, Timings, ms};
 use crate::engine::decode::Readout;
-use crate::engine::estimate::CorrelationCache;
 use crate::engine::locate::SweptRegion;
 use crate::engine::polar::{PolarCorrelator, PolarSpectra, RowShear};
 use crate::engine::rectify::PlaneMap;
@@ -38,6 +37,16 @@ struct GeometryAttempt {
 }
 
 impl GeometryAttempt {
+    fn new(outline: EllipseParams, axis: (f64, f64), map: PlaneMap, outcome: PolarOutcome) -> Self {
+        Self {
+            outline,
+            axis,
+            map,
+            score: outcome.hypotheses.first().map_or(0.0, |h| h.score),
+            outcome,
+        }
+    }
+
     /// The best hypothesis's speed, deg/s: rough (judged coarsely) but enough to choose frame
     /// pairs and count turns.
     fn rough_rate(&self) -> Option<f64> {
@@ -62,34 +71,25 @@ impl<'a> Judge<'a> {
         let Some(map) = PlaneMap::from_ellipse_and_axis(&outline, axis) else {
             return;
         };
-        // Judged on the window's frames (the measurement uses no others) at a coarser
-        // sampling; the winner is measured finely over the whole clip afterwards.
-        let (correlator, spectra) = polar_spectra(
-            map,
-            map.plane_radius(&outline),
-            self.timeline.window_frames(),
-            JUDGING_DETAIL,
-            self.shear,
+        // Judged coarsely; the winner is measured finely over the whole clip afterwards.
+        let radius = map.plane_radius(&outline);
+        let (outcome, polar_ms) =
+            judge_on_window(self.timeline, map, radius, self.shear, self.options);
+        self.polar_ms += polar_ms;
+        let attempt = GeometryAttempt::new(outline, axis, map, outcome);
+        tracing::debug!(
+            ?outline,
+            ?axis,
+            score = attempt.score,
+            ms = ms(judging),
+            "geometry tried"
         );
-        let window_diff_times = &self.timeline.diff_times[self.timeline.diff_window.clone()];
-        let started = Instant::now();
-        let outcome = run_polar(
-            &mut CorrelationCache::new(&correlator, &spectra),
-            window_diff_times,
-            0..window_diff_times.len(),
-            self.options,
-        );
-        self.polar_ms += ms(started);
-        let score = outcome.hypotheses.first().map(|h| h.score).unwrap_or(0.0);
-        tracing::debug!(?outline, ?axis, score, ms = ms(judging), "geometry tried");
-        if self.best.as_ref().is_none_or(|b| score > b.score) {
-            self.best = Some(GeometryAttempt {
-                outline,
-                axis,
-                map,
-                score,
-                outcome,
-            });
+        self.keep_if_better(attempt);
+    }
+
+    fn keep_if_better(&mut self, attempt: GeometryAttempt) {
+        if self.best.as_ref().is_none_or(|b| attempt.score > b.score) {
+            self.best = Some(attempt);
         }
     }
 
@@ -115,8 +115,8 @@ impl<'a> Judge<'a> {
     }
 
     /// The rolling shutter's shear on the best geometry so far, when the frames agree clearly
-    /// better with it undone.
-    fn search_shear(&self, readout: Option<Readout>) -> Option<FoundShear> {
+    /// better with it undone, with the polar pass judged so.
+    fn search_shear(&self, readout: Option<Readout>) -> Option<(FoundShear, PolarOutcome)> {
         let best = self.best.as_ref()?;
         ShearSearch {
             timeline: self.timeline,
@@ -130,9 +130,13 @@ impl<'a> Judge<'a> {
         .run()
     }
 
-    /// The best geometry judged again with `found` undone, and the axis searched by agreement
-    /// from it (a shear pulls the axis to where sheared frames agree best).
-    fn sheared_branch(&self, found: FoundShear) -> Judge<'a> {
+    /// The best geometry with `found` undone (`outcome`: its polar pass so judged), and the
+    /// axis searched by agreement from it (a shear pulls the axis to where sheared frames
+    /// agree best).
+    fn sheared_branch(
+        &self,
+        (found, outcome): (FoundShear, PolarOutcome),
+    ) -> (Judge<'a>, FoundShear) {
         let mut branch = Judge {
             timeline: self.timeline,
             options: self.options,
@@ -141,10 +145,15 @@ impl<'a> Judge<'a> {
             shear: Some(found.shear),
         };
         if let Some(best) = &self.best {
-            branch.attempt(best.outline, best.axis);
+            branch.keep_if_better(GeometryAttempt::new(
+                best.outline,
+                best.axis,
+                best.map,
+                outcome,
+            ));
         }
         branch.try_agreement();
-        branch
+        (branch, found)
     }
 
     /// Under perspective the axis does not image at the outline's centre: search it (and
@@ -193,15 +202,9 @@ fn unsheared_or_sheared(
     let Some((branch, found)) = sheared else {
         return (unsheared, None);
     };
-    let rate = unsheared.rough_rate();
+    let keeps_speed = |a: &GeometryAttempt| a.rough_rate().is_some_and(|r| found.keeps_speed(r));
     match branch.best {
-        Some(best)
-            if best.rough_rate().zip(rate).is_some_and(|(sheared, plain)| {
-                found.keeps_speed(sheared) && found.keeps_speed(plain)
-            }) =>
-        {
-            (best, Some(found.shear))
-        }
+        Some(best) if keeps_speed(&best) && keeps_speed(&unsheared) => (best, Some(found.shear)),
         _ => (unsheared, None),
     }
 }
@@ -246,13 +249,16 @@ pub(super) fn choose_geometry(
     judge.try_face_on_circle();
     // A shear found before the axis searches (which it pulls) or after them (when only the
     // searched axis shows it) is followed in a branch of its own.
-    let early = judge.search_shear(readout);
-    let mut sheared = early.map(|found| (judge.sheared_branch(found), found));
+    let early_geometry = judge.best.as_ref().map(|b| (b.outline, b.axis));
+    let mut sheared = judge
+        .search_shear(readout)
+        .map(|found| judge.sheared_branch(found));
     judge.try_axis_searches();
-    if sheared.is_none() {
+    // Searched again only where the axis search moved the geometry.
+    if sheared.is_none() && judge.best.as_ref().map(|b| (b.outline, b.axis)) != early_geometry {
         sheared = judge
             .search_shear(readout)
-            .map(|found| (judge.sheared_branch(found), found));
+            .map(|found| judge.sheared_branch(found));
     }
     let polar_ms = judge.polar_ms + sheared.as_ref().map_or(0.0, |(b, _)| b.polar_ms);
     timings.insert("rectify", ms(stage) - polar_ms);

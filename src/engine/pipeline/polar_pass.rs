@@ -2,8 +2,10 @@
 //! spectra, its symmetry, and the speed hypotheses followed through every lag.
 
 use std::ops::Range;
+use std::time::Instant;
 
-use super::{POLAR_RING, SYMMETRY_THRESHOLD};
+use super::timeline::Timeline;
+use super::{POLAR_RING, SYMMETRY_THRESHOLD, ms};
 use crate::engine::estimate::{CorrelationCache, Hypothesis, follow, initial_rates};
 use crate::engine::image::Frame;
 use crate::engine::polar::{
@@ -55,6 +57,34 @@ pub(super) fn polar_spectra(
     });
     let spectra = difference_spectra(&correlator, frames);
     (correlator, spectra)
+}
+
+/// One geometry judged on the window's frames (the measurement uses no others) at
+/// [`JUDGING_DETAIL`], with `shear` undone: the polar pass and the time (ms) its correlations
+/// took, the spectra aside.
+pub(super) fn judge_on_window(
+    timeline: &Timeline,
+    map: PlaneMap,
+    radius_px: f64,
+    shear: Option<RowShear>,
+    options: &MeasureOptions,
+) -> (PolarOutcome, f64) {
+    let (correlator, spectra) = polar_spectra(
+        map,
+        radius_px,
+        timeline.window_frames(),
+        JUDGING_DETAIL,
+        shear,
+    );
+    let times = &timeline.diff_times[timeline.diff_window.clone()];
+    let started = Instant::now();
+    let outcome = run_polar(
+        &mut CorrelationCache::new(&correlator, &spectra),
+        times,
+        0..times.len(),
+        options,
+    );
+    (outcome, ms(started))
 }
 
 /// The angular resolution (degrees) at which symmetry is judged. The outline's shape is

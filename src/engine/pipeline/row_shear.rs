@@ -12,10 +12,9 @@
 //! when the frames agree clearly better with it and at the same speed: undoing a shear
 //! refines a speed, it never chooses one.
 
-use super::polar_pass::{JUDGING_DETAIL, polar_spectra, run_polar};
+use super::polar_pass::{PolarOutcome, judge_on_window};
 use super::timeline::Timeline;
 use crate::engine::decode::Readout;
-use crate::engine::estimate::CorrelationCache;
 use crate::engine::polar::RowShear;
 use crate::engine::rectify::PlaneMap;
 use crate::engine::types::MeasureOptions;
@@ -72,9 +71,19 @@ pub(super) struct ShearSearch<'a> {
     pub rate_deg_s: f64,
 }
 
+/// One judging pass with a shear undone.
+struct Trial {
+    turn_deg: f64,
+    /// The best hypothesis's score; 0 when it is another speed than the one the search
+    /// started from (see [`FoundShear::keeps_speed`]).
+    score: f64,
+    outcome: PolarOutcome,
+}
+
 impl ShearSearch<'_> {
-    /// The shear to undo, when the frames agree clearly better with it undone.
-    pub(super) fn run(&self) -> Option<FoundShear> {
+    /// The shear to undo, with the polar pass judged with it undone, when the frames agree
+    /// clearly better with it.
+    pub(super) fn run(&self) -> Option<(FoundShear, PolarOutcome)> {
         let reach = (self.rate_deg_s.abs() * LONGEST_READOUT_S).min(MAX_SEARCH_DEG);
         if !(reach >= MIN_SEARCH_DEG && self.unsheared_score > 0.0) {
             return None;
@@ -83,71 +92,61 @@ impl ShearSearch<'_> {
         // object that turns against its apparent motion, past the sampling limit, is left to
         // the decision's shutter cue).
         let probe = (self.rate_deg_s * PROBE_READOUT_S).clamp(-reach, reach);
-        let (mut best_u, mut best) = (probe, self.score(probe));
-        if best <= self.unsheared_score {
+        let mut best = self.trial(probe);
+        if best.score <= self.unsheared_score {
             return None;
         }
-        let mut samples = vec![(0.0, self.unsheared_score), (best_u, best)];
+        let mut samples = vec![(0.0, self.unsheared_score), (best.turn_deg, best.score)];
         // Walk on in steps of the probe while the agreement grows.
-        while best_u.abs() + probe.abs() <= reach + 1e-9 {
-            let u = best_u + probe;
-            let score = self.score(u);
-            samples.push((u, score));
-            if score <= best {
+        while best.turn_deg.abs() + probe.abs() <= reach + 1e-9 {
+            let trial = self.trial(best.turn_deg + probe);
+            samples.push((trial.turn_deg, trial.score));
+            if trial.score <= best.score {
                 break;
             }
-            (best_u, best) = (u, score);
+            best = trial;
         }
-        if let Some(u) = parabola_vertex(&samples, best_u, probe) {
-            let score = self.score(u);
-            if score > best {
-                (best_u, best) = (u, score);
+        if let Some(u) = parabola_vertex(&samples, best.turn_deg, probe) {
+            let trial = self.trial(u);
+            if trial.score > best.score {
+                best = trial;
             }
         }
         tracing::debug!(
-            turn_deg = best_u,
-            score = best,
+            turn_deg = best.turn_deg,
+            score = best.score,
             unsheared = self.unsheared_score,
             "row shear"
         );
         let found = FoundShear {
-            shear: RowShear {
-                readout: self.readout,
-                turn_deg: best_u,
-            },
+            shear: self.shear(best.turn_deg),
             rate_deg_s: self.rate_deg_s,
         };
-        (best >= self.unsheared_score * (1.0 + MIN_GAIN)).then_some(found)
+        (best.score >= self.unsheared_score * (1.0 + MIN_GAIN)).then_some((found, best.outcome))
     }
 
-    /// The best hypothesis's score on the window's frames with shear `u` undone; 0 when that
-    /// hypothesis is another speed than the one the search started from (see
-    /// [`FoundShear::keeps_speed`]).
-    fn score(&self, turn_deg: f64) -> f64 {
-        let shear = RowShear {
+    fn shear(&self, turn_deg: f64) -> RowShear {
+        RowShear {
             readout: self.readout,
             turn_deg,
-        };
-        let frames = self.timeline.window_frames();
-        let (correlator, spectra) = polar_spectra(
-            self.map,
-            self.radius_px,
-            frames,
-            JUDGING_DETAIL,
-            Some(shear),
-        );
-        let times = &self.timeline.diff_times[self.timeline.diff_window.clone()];
-        let outcome = run_polar(
-            &mut CorrelationCache::new(&correlator, &spectra),
-            times,
-            0..times.len(),
-            self.options,
-        );
-        outcome
+        }
+    }
+
+    /// The window's frames judged with shear `turn_deg` undone.
+    fn trial(&self, turn_deg: f64) -> Trial {
+        let shear = Some(self.shear(turn_deg));
+        let (outcome, _) =
+            judge_on_window(self.timeline, self.map, self.radius_px, shear, self.options);
+        let score = outcome
             .hypotheses
             .first()
             .filter(|h| same_speed(h.model.omega, self.rate_deg_s))
-            .map_or(0.0, |h| h.score)
+            .map_or(0.0, |h| h.score);
+        Trial {
+            turn_deg,
+            score,
+            outcome,
+        }
     }
 }
 
