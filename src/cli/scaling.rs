@@ -4,6 +4,13 @@
 //! Each clip is synthesised once into a cache folder and reused after. Each measurement runs
 //! as a child `spinrate estimate CLIP --json`, so the peak resident memory read from `wait4`
 //! is the measurement's alone, not this process's (which synthesised and decoded clips too).
+//!
+//! The time bar compares the `estimate` child's wall time with the ffmpeg CLI's decode of the
+//! same clip (`ffmpeg -threads 2 -i CLIP -f null -`), the issue's own "bare decode": both are
+//! a process that starts, opens the file and decodes it. This binary's in-process bare decode,
+//! with no process start, is printed too, and the ratio to it is reported as a stricter
+//! figure that does not set the exit code.
+//!
 //! Exit code: 0 when every clip meets every bar, 1 when one does not, 2 when nothing could be
 //! measured.
 
@@ -95,7 +102,7 @@ impl ScalingClip {
         }
     }
 
-    /// The bar on total ÷ bare decode. A short clip's fixed costs (process start, locating
+    /// The bar on total ÷ the reference decode. A short clip's fixed costs (process start, locating
     /// the object) weigh more against its decode, so only long or high-rate clips, where the
     /// per-frame work dominates, are held to 1.5×.
     fn max_ratio(&self) -> f64 {
@@ -284,7 +291,7 @@ fn bare_decode_ms(clip: &Path) -> Result<f64, String> {
         .map_err(|e| format!("bare decode failed: {}: {e}", e.code()))
 }
 
-/// The ffmpeg CLI's own decode of the clip on two threads: a reference for the bare decode.
+/// The ffmpeg CLI's own decode of the clip on two threads: the time bar's reference.
 fn ffmpeg_decode_ms(ffmpeg: &Path, clip: &Path) -> Result<f64, String> {
     let started = Instant::now();
     let output = Command::new(ffmpeg)
@@ -360,14 +367,26 @@ fn speed_checks(spec: &SynthSpec, report: &EstimateReport) -> Vec<SpeedCheck> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Verdict {
     rss: bool,
+    /// The total against the ffmpeg CLI's decode, as the issue's table measured it (false
+    /// when there is no ffmpeg to compare with).
     speed: bool,
+    /// The total against this binary's own bare decode, which pays no process start and no
+    /// ffmpeg pipeline: a stricter figure, reported beside the bar.
+    speed_in_process: bool,
     accuracy: bool,
 }
 
-fn judge(peak_rss_bytes: f64, ratio: f64, max_ratio: f64, checks: &[SpeedCheck]) -> Verdict {
+/// The total's ratios to the reference decodes: the ffmpeg CLI's and our own bare one.
+struct Ratios {
+    to_ffmpeg: Option<f64>,
+    to_bare: f64,
+}
+
+fn judge(peak_rss_bytes: f64, ratios: &Ratios, max_ratio: f64, checks: &[SpeedCheck]) -> Verdict {
     Verdict {
         rss: peak_rss_bytes <= MAX_PEAK_RSS_BYTES,
-        speed: ratio <= max_ratio,
+        speed: ratios.to_ffmpeg.is_some_and(|r| r <= max_ratio),
+        speed_in_process: ratios.to_bare <= max_ratio,
         accuracy: !checks.is_empty()
             && checks
                 .iter()
@@ -381,14 +400,15 @@ fn pass_fail(met: bool) -> &'static str {
 
 fn print_header() {
     println!(
-        "{:<20} {:>6} {:>8} {:>9} {:>8} {:>9} {:>7} {:>4} {:>7} {:<9} {:>8} {:>8} {:>7} {:<14} {:<4} {:<4} {:<4}",
+        "{:<20} {:>6} {:>8} {:>9} {:>8} {:>9} {:>7} {:>7} {:>4} {:>7} {:<9} {:>8} {:>8} {:>7} {:<14} {:<4} {:<4} {:<4}",
         "clip",
         "frames",
         "bare ms",
         "ffmpeg ms",
         "total ms",
         "engine ms",
-        "×decode",
+        "×ffmpeg",
+        "×bare",
         "bar",
         "peak MB",
         "status",
@@ -420,6 +440,7 @@ struct Row<'a> {
     clip: &'a ScalingClip,
     bare_ms: f64,
     ffmpeg_ms: Option<f64>,
+    ratios: &'a Ratios,
     run: &'a ChildRun,
     checks: &'a [SpeedCheck],
     verdict: Verdict,
@@ -429,14 +450,17 @@ struct Row<'a> {
 fn print_row(row: &Row) {
     let show = |ms: Option<f64>| ms.map_or("—".to_string(), |ms| format!("{ms:.0}"));
     let lead = format!(
-        "{:<20} {:>6} {:>8.0} {:>9} {:>8.0} {:>9} {:>7.2} {:>4.1} {:>7.0} {:<9}",
+        "{:<20} {:>6} {:>8.0} {:>9} {:>8.0} {:>9} {:>7} {:>7.2} {:>4.1} {:>7.0} {:<9}",
         row.clip.name,
         row.clip.frames,
         row.bare_ms,
         show(row.ffmpeg_ms),
         row.run.wall_ms,
         show(row.run.report.timings_ms.get("total").copied()),
-        row.run.wall_ms / row.bare_ms,
+        row.ratios
+            .to_ffmpeg
+            .map_or("—".to_string(), |r| format!("{r:.2}")),
+        row.ratios.to_bare,
         row.clip.max_ratio(),
         row.run.peak_rss_bytes / 1e6,
         format!("{:?}", row.run.report.status).to_lowercase(),
@@ -477,16 +501,16 @@ fn bench_clip(
     });
     let run = measure_in_child(&tools.exe, path, repeat)?;
     let checks = speed_checks(&clip.spec(), &run.report);
-    let verdict = judge(
-        run.peak_rss_bytes,
-        run.wall_ms / bare_ms,
-        clip.max_ratio(),
-        &checks,
-    );
+    let ratios = Ratios {
+        to_ffmpeg: ffmpeg_ms.map(|ms| run.wall_ms / ms),
+        to_bare: run.wall_ms / bare_ms,
+    };
+    let verdict = judge(run.peak_rss_bytes, &ratios, clip.max_ratio(), &checks);
     print_row(&Row {
         clip,
         bare_ms,
         ffmpeg_ms,
+        ratios: &ratios,
         run: &run,
         checks: &checks,
         verdict,
@@ -500,23 +524,30 @@ struct Outcome {
     verdict: Result<Verdict, String>,
 }
 
-/// Each bar as printed in the summary, and how a verdict tells it is met.
-type Bar = (&'static str, fn(&Verdict) -> bool);
+/// Each figure as printed in the summary, how a verdict tells it is met, and whether it is
+/// one of the issue's bars (the exit status) or a stricter figure reported beside them.
+type Bar = (&'static str, fn(&Verdict) -> bool, bool);
 
-const BARS: [Bar; 3] = [
-    ("peak RSS ≤ 300 MB", |v| v.rss),
+const BARS: [Bar; 4] = [
+    ("peak RSS ≤ 300 MB", |v| v.rss, true),
     (
-        "total ≤ 1.5× bare decode (≥ 10 s, 240 fps), ≤ 2× (3 s)",
+        "total ≤ 1.5× ffmpeg's decode (≥ 10 s, 240 fps), ≤ 2× (3 s)",
         |v| v.speed,
+        true,
     ),
-    ("|error| ≤ 0.1 %", |v| v.accuracy),
+    ("|error| ≤ 0.1 %", |v| v.accuracy, true),
+    (
+        "(stricter, not a bar) the same against the bare decode",
+        |v| v.speed_in_process,
+        false,
+    ),
 ];
 
 /// Prints, for each bar, how many clips meet it and which do not; true when all meet all.
 fn summarise(outcomes: &[Outcome]) -> bool {
     println!("\nbars over {} clips:", outcomes.len());
     let mut all_met = true;
-    for (bar, met) in BARS {
+    for (bar, met, binding) in BARS {
         let failing: Vec<&str> = outcomes
             .iter()
             .filter(|o| !o.verdict.as_ref().is_ok_and(met))
@@ -532,7 +563,7 @@ fn summarise(outcomes: &[Outcome]) -> bool {
                 failing.join(", ")
             );
         }
-        all_met &= failing.is_empty();
+        all_met &= failing.is_empty() || !binding;
     }
     println!(
         "{}",
@@ -707,32 +738,44 @@ mod tests {
 
     #[test]
     fn bars_pass_at_their_limits_and_fail_beyond() {
+        let ratios = |to_ffmpeg: Option<f64>, to_bare: f64| Ratios { to_ffmpeg, to_bare };
         let good = [check(100.1, 100.0)];
-        let met = judge(300e6, 1.5, 1.5, &good);
+        let met = judge(300e6, &ratios(Some(1.5), 1.5), 1.5, &good);
         assert_eq!(
             met,
             Verdict {
                 rss: true,
                 speed: true,
+                speed_in_process: true,
                 accuracy: true
             }
         );
-        let missed = judge(300.1e6, 1.51, 1.5, &[check(99.8, 100.0)]);
+        let missed = judge(
+            300.1e6,
+            &ratios(Some(1.51), 1.51),
+            1.5,
+            &[check(99.8, 100.0)],
+        );
         assert_eq!(
             missed,
             Verdict {
                 rss: false,
                 speed: false,
+                speed_in_process: false,
                 accuracy: false
             }
         );
-        assert!(!judge(1e6, f64::NAN, 2.0, &good).speed);
+        // Each reference is judged on its own; without ffmpeg the bar cannot be met.
+        let split = judge(1e6, &ratios(Some(1.4), 1.6), 1.5, &good);
+        assert!(split.speed && !split.speed_in_process);
+        assert!(!judge(1e6, &ratios(None, 1.0), 1.5, &good).speed);
+        assert!(!judge(1e6, &ratios(Some(f64::NAN), 1.0), 2.0, &good).speed);
         assert!(
-            !judge(1e6, 1.0, 2.0, &[]).accuracy,
+            !judge(1e6, &ratios(Some(1.0), 1.0), 2.0, &[]).accuracy,
             "no speed is no accuracy"
         );
         let one_end_off = [check(200.0, 200.0), check(81.0, 80.0)];
-        assert!(!judge(1e6, 1.0, 2.0, &one_end_off).accuracy);
+        assert!(!judge(1e6, &ratios(Some(1.0), 1.0), 2.0, &one_end_off).accuracy);
     }
 
     const CHILD_JSON: &str = r#"{"rpm":100.02,"rpm_uncertainty":0.01,"status":"ok",

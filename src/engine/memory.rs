@@ -2,12 +2,13 @@
 //! is decoded, so a service can refuse a clip its workers cannot afford at upload time.
 //!
 //! The measurement streams its frames (see `pipeline::intake`): what it holds is the
-//! decoder's pictures, one excerpt of working frames and the analysis of that excerpt. None
+//! decoder's pictures, one excerpt of working frames, the frames decoded while the excerpt
+//! is measured and the analysis of that excerpt. None
 //! of it grows with the clip's length; the decoder's part grows with the picture size. The
 //! figures are upper bounds: measured peaks on synthetic clips came to 0.7–0.8 of them.
 
 use super::decode::DECODE_THREADS;
-use super::pipeline::{MAX_EXCERPT_FRAMES, MAX_WINDOW_FRAMES, WORKING_SIDE};
+use super::pipeline::{MAX_EXCERPT_FRAMES, MAX_QUEUED_FRAMES, MAX_WINDOW_FRAMES, WORKING_SIDE};
 use super::types::ClipInfo;
 
 const MIB: u64 = 1 << 20;
@@ -51,8 +52,12 @@ pub fn measurement_memory(info: &ClipInfo) -> MemoryEstimate {
     let shrink = (WORKING_SIDE as f64 / longer).min(1.0);
     let working = picture * shrink * shrink;
     let excerpt = info.frame_count.clamp(1, MAX_EXCERPT_FRAMES) as f64;
+    let queued = info
+        .frame_count
+        .saturating_sub(MAX_EXCERPT_FRAMES)
+        .min(MAX_QUEUED_FRAMES) as f64;
     let window = info.frame_count.clamp(1, MAX_WINDOW_FRAMES) as f64;
-    let frames = excerpt * working * WORKING_BYTES_PER_PIXEL;
+    let frames = (excerpt + queued) * working * WORKING_BYTES_PER_PIXEL;
     let analysis =
         window * working * TRACKING_BYTES_PER_PIXEL + (excerpt + SEGMENT_SPECTRA) * SPECTRA_BYTES;
     let (decoder, frames, analysis) = (decoder as u64, frames as u64, analysis as u64);

@@ -10,7 +10,7 @@ use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftPlanner};
 
 use super::decode::Readout;
-use super::image::{Channel, Frame};
+use super::image::{Colour, Frame};
 use super::rectify::PlaneMap;
 use super::stats::parabolic_peak_offset;
 
@@ -228,6 +228,64 @@ impl TapTable {
     }
 }
 
+/// Bilinear samples of the three channels `read(i)` gives at pixel `i`, at every tap, into
+/// `signals` (ring by ring, channel by channel; NaN off the picture).
+fn sample_rings(
+    taps: &TapTable,
+    width: usize,
+    signals: &mut [f32],
+    read: impl Fn(usize) -> [f32; 3],
+) {
+    let n = taps.taps.len() / taps.valid.len().max(1);
+    for (ring_taps, rows) in taps.taps.chunks(n).zip(signals.chunks_exact_mut(3 * n)) {
+        let (luma, colour) = rows.split_at_mut(n);
+        let (blue, red) = colour.split_at_mut(n);
+        for (j, tap) in ring_taps.iter().enumerate() {
+            let values = match tap {
+                Some(Tap { index, fx, fy }) => {
+                    let (i, fx, fy) = (*index, *fx, *fy);
+                    let (a, b) = (read(i), read(i + 1));
+                    let (c, d) = (read(i + width), read(i + width + 1));
+                    std::array::from_fn(|k| {
+                        let top = a[k] + (b[k] - a[k]) * fx;
+                        let bottom = c[k] + (d[k] - c[k]) * fx;
+                        top + (bottom - top) * fy
+                    })
+                }
+                None => [f32::NAN; 3],
+            };
+            [luma[j], blue[j], red[j]] = values;
+        }
+    }
+}
+
+/// Centres a ring's samples (`valid` of them on the picture, the rest NaN and set to 0) and
+/// scales them to `weight` over their deviation.
+fn normalise(row: &mut [f32], valid: usize, weight: f32) {
+    let (mut sum, mut sum_sq) = (0.0f64, 0.0f64);
+    for &value in row.iter().filter(|v| v.is_finite()) {
+        sum += value as f64;
+        sum_sq += (value * value) as f64;
+    }
+    let (mean, variance) = if valid == 0 {
+        (0.0, 0.0)
+    } else {
+        let mean = sum / valid as f64;
+        (
+            mean as f32,
+            (sum_sq / valid as f64 - mean * mean).max(0.0) as f32,
+        )
+    };
+    let scale = weight / (variance + NOISE_VARIANCE).sqrt();
+    for v in row.iter_mut() {
+        *v = if v.is_finite() {
+            (*v - mean) * scale
+        } else {
+            0.0
+        };
+    }
+}
+
 /// A peak of a circular correlation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Peak {
@@ -275,12 +333,6 @@ impl PolarCorrelator {
 
     /// Samples a frame along the rings (luma and both colour channels) and transforms them.
     pub fn spectra(&self, frame: &Frame) -> PolarSpectra {
-        let [luma, blue_minus_luma, red_minus_luma] = frame.channels();
-        let channels: [(Channel, f32); 3] = [
-            (luma, 1.0),
-            (blue_minus_luma, CHROMA_WEIGHT),
-            (red_minus_luma, CHROMA_WEIGHT),
-        ];
         let (width, height) = (frame.width(), frame.height());
         let n = self.grid.angles;
         let fresh;
@@ -296,46 +348,24 @@ impl PolarCorrelator {
         };
         // Every ring and channel, weighted and centred, at index `3·ring + channel`.
         let mut signals = vec![0.0f32; 3 * self.grid.rings * n];
-        let mut rows = signals.chunks_exact_mut(n);
-        for (ring, ring_taps) in taps.taps.chunks(n).enumerate() {
-            let valid = taps.valid[ring];
+        let luma = &frame.gray.data;
+        // One pass over the taps reads all three channels: matching on how the colour is
+        // kept once per frame, not once per pixel read, lets the loop be compiled for each.
+        match &frame.colour {
+            Colour::BlueRed([blue, red]) => sample_rings(taps, width, &mut signals, |i| {
+                let y = luma[i];
+                [y, f32::from(blue[i]) - y, f32::from(red[i]) - y]
+            }),
+            Colour::Opponent([blue, red]) => sample_rings(taps, width, &mut signals, |i| {
+                [luma[i], blue.data[i], red.data[i]]
+            }),
+        }
+        for (ring, rows) in signals.chunks_exact_mut(3 * n).enumerate() {
             // Outer rings carry more angular information per degree.
             let radius_weight = (ring_radius(&self.grid, ring) / self.grid.radius_px) as f32;
-            for &(channel, channel_weight) in &channels {
-                let row = rows.next().expect("one row per ring and channel");
-                let at = |i| channel.at(i);
-                let (mut sum, mut sum_sq) = (0.0f64, 0.0f64);
-                for (sample, tap) in row.iter_mut().zip(ring_taps) {
-                    *sample = match tap {
-                        Some(Tap { index, fx, fy }) => {
-                            let (i, fx, fy) = (*index, *fx, *fy);
-                            let top = at(i) + (at(i + 1) - at(i)) * fx;
-                            let bottom = at(i + width) + (at(i + width + 1) - at(i + width)) * fx;
-                            let value = top + (bottom - top) * fy;
-                            sum += value as f64;
-                            sum_sq += (value * value) as f64;
-                            value
-                        }
-                        None => f32::NAN,
-                    };
-                }
-                let (mean, variance) = if valid == 0 {
-                    (0.0, 0.0)
-                } else {
-                    let mean = sum / valid as f64;
-                    (
-                        mean as f32,
-                        (sum_sq / valid as f64 - mean * mean).max(0.0) as f32,
-                    )
-                };
-                let scale = channel_weight * radius_weight / (variance + NOISE_VARIANCE).sqrt();
-                for v in row.iter_mut() {
-                    *v = if v.is_finite() {
-                        (*v - mean) * scale
-                    } else {
-                        0.0
-                    };
-                }
+            let channel_weights = [1.0, CHROMA_WEIGHT, CHROMA_WEIGHT];
+            for (row, channel_weight) in rows.chunks_exact_mut(n).zip(channel_weights) {
+                normalise(row, taps.valid[ring], channel_weight * radius_weight);
             }
         }
         let mut transform = PairTransform::new(&self.forward);

@@ -110,9 +110,19 @@ impl Continuation {
         self.frame_interval
     }
 
-    /// Whether the frame at `t_s` is worth converting.
-    pub fn wants(&self, t_s: f64) -> bool {
-        self.lost_at_s.is_none() && t_s - self.last.0 >= self.min_spacing_s
+    /// Frames closer than this (seconds) to the last one used are skipped.
+    pub fn min_spacing_s(&self) -> f64 {
+        self.min_spacing_s
+    }
+
+    /// The time of the last frame used.
+    pub fn last_s(&self) -> f64 {
+        self.last.0
+    }
+
+    /// Whether the speed could no longer be followed (later frames are of no use).
+    pub fn is_lost(&self) -> bool {
+        self.lost_at_s.is_some()
     }
 
     /// Takes the next frame used.

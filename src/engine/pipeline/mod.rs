@@ -16,6 +16,7 @@ mod decision;
 mod diagnostics;
 mod finish;
 mod flags;
+mod follower;
 mod geometry;
 mod intake;
 mod methods;
@@ -47,7 +48,7 @@ use super::types::{
 use continuation::{Continuation, FollowOn};
 use geometry::{ChosenGeometry, choose_geometry};
 use intake::Intake;
-pub use intake::{MAX_EXCERPT_FRAMES, MAX_WINDOW_FRAMES};
+pub use intake::{MAX_EXCERPT_FRAMES, MAX_QUEUED_FRAMES, MAX_WINDOW_FRAMES};
 use polar_pass::{PolarOutcome, run_polar};
 use timeline::Timeline;
 use tracks::{TracksOutcome, choose_object_ellipse, run_tracks};
@@ -224,14 +225,18 @@ impl Engine {
             max_working_side: WORKING_SIDE,
             fps_hint: options.fps_hint,
         };
-        let mut intake = Intake::new(self, options, control);
-        let reading = decode::stream(path, &options.limits, &request, &mut intake)?;
-        let taken = intake.finish()?;
+        let (taken, reading) = std::thread::scope(|scope| {
+            let mut intake = Intake::new(scope, self, options, control);
+            let reading = decode::stream(path, &options.limits, &request, &mut intake)?;
+            Ok::<_, EngineError>((intake.finish()?, reading))
+        })?;
+        // Decoding, less the time it waited for the excerpt's measurement or fed the series:
+        // the stages after it partly ran while it went on, so the stages add up to more than
+        // the total.
         let decode_ms = ms(started) - taken.busy_ms;
         let mut measurement = finish::finish(taken, reading);
         measurement.timings_ms.insert("decode".into(), decode_ms);
-        let total: f64 = measurement.timings_ms.values().sum();
-        measurement.timings_ms.insert("total".into(), total);
+        measurement.timings_ms.insert("total".into(), ms(started));
         Ok(measurement)
     }
 
