@@ -555,10 +555,10 @@ fn summarise(outcomes: &[Outcome]) -> bool {
             .collect();
         let passed = outcomes.len() - failing.len();
         if failing.is_empty() {
-            println!("  {bar:<56} {passed}/{} PASS", outcomes.len());
+            println!("  {bar:<60} {passed}/{} PASS", outcomes.len());
         } else {
             println!(
-                "  {bar:<56} {passed}/{} FAIL: {}",
+                "  {bar:<60} {passed}/{} FAIL: {}",
                 outcomes.len(),
                 failing.join(", ")
             );
