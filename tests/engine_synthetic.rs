@@ -474,6 +474,37 @@ fn open_fans_filmed_in_step_with_their_blades_are_located_and_measured() {
 }
 
 #[test]
+fn a_tilted_open_fan_is_measured_about_its_axis() {
+    // 30°/frame of a 3-blade fan seen 45° off its axis: the blades stand in twelve places,
+    // whose swept sectors stand out against this background unequally. Their moments are
+    // pulled off the axis (measured so, it came out `ambiguous` 15 % slow, read as 1-fold);
+    // the point the sectors meet at and their tips are not.
+    let blades = Pattern::Fan {
+        blades: 3,
+        seed: 1,
+        blade_width: BladeWidth::Normal,
+        translucent: false,
+        marked: false,
+    };
+    let spec = SynthSpec {
+        width: 400,
+        height: 400,
+        view_tilt_deg: 45.0,
+        tilt_axis_deg: 0.0,
+        background_seed: 2,
+        ..rotor(blades, 300.0, 60.0, 60)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ok, "{m:?}");
+    assert!(relative_error(&m, 300.0) < 0.002, "{m:?}");
+    assert_eq!(m.diagnostics.symmetry_order, 3, "{m:?}");
+    // The outline is read from the rounded ends of the blades' sectors: close, not exact
+    // (over whole turns its shape costs the speed nothing).
+    let view = m.diagnostics.view_angle_deg.expect("a view angle");
+    assert!((view - 45.0).abs() < 8.0, "{view}");
+}
+
+#[test]
 fn a_thin_propeller_at_a_high_frame_rate_is_measured() {
     // 2400 RPM at 240 fps: 60°/frame of a 2-blade propeller; the next look-alike turns
     // 120°/frame the other way (4800 RPM).

@@ -146,6 +146,12 @@ fn major_components(mask: &[bool], width: usize, height: usize) -> Vec<usize> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SweptRegion {
     pub ellipse: EllipseParams,
+    /// For sectors (an open rotor seen in step with its blades), the ellipse through the
+    /// point they meet at and their tips, a second outline for the frames to judge: against a
+    /// textured background some sectors stand out less and only partly pass the threshold,
+    /// which pulls the moments off the axis (a 3-blade fan at 45° came out 30 px off centre
+    /// and 15° too oblique), while the meeting point and the tips stay.
+    pub tips: Option<EllipseParams>,
     /// Mean temporal spread inside the region over the mean outside (texture/motion contrast).
     pub contrast: f64,
 }
@@ -165,10 +171,16 @@ pub fn swept_region(frames: &[Frame]) -> Option<SweptRegion> {
     }
     let (moments, trimmed) = trimmed_ellipse(region.clone(), w, |r| region_moments(r, w))?;
     let fill = trimmed.len() as f64 / (std::f64::consts::PI * moments.a * moments.b);
-    let lines = (fill < THIN_LINES_FILL)
+    let lines = (fill < SOLID_FILL)
         .then(|| thin_lines_ellipse(region, &trimmed, &moments, w, h))
         .flatten();
     tracing::debug!(fill, ?moments, lines = ?lines.as_ref().map(|l| l.0), "swept region");
+    // Thin lines are measured by their common point and ends; sectors by their moments, with
+    // the lines' ellipse offered beside them.
+    let (tips, lines) = match lines {
+        Some((ellipse, _)) if fill >= THIN_LINES_FILL => (Some(ellipse), None),
+        lines => (None, lines),
+    };
     let (ellipse, region) = lines.unwrap_or((moments, trimmed));
     let inside: f64 =
         region.iter().map(|&i| spread.data[i] as f64).sum::<f64>() / region.len() as f64;
@@ -178,6 +190,7 @@ pub fn swept_region(frames: &[Frame]) -> Option<SweptRegion> {
         / outside_count as f64;
     Some(SweptRegion {
         ellipse,
+        tips,
         contrast: inside / outside.max(1e-6),
     })
 }
@@ -203,6 +216,9 @@ fn thin_lines_ellipse(
 /// disc: a solid or bladed rotor sweeps its whole disc (whatever the strobe, blades cover
 /// sectors of it), while the spokes of a wheel, seen at a few positions, cover a few percent.
 const THIN_LINES_FILL: f64 = 0.3;
+/// Below this share a swept region is sectors, not a solid disc (a textured disc or card
+/// covers 0.9 and more of its ellipse).
+const SOLID_FILL: f64 = 0.65;
 
 /// A region's ellipse from `shape` with the trimmed outer radius as its size: pixels far
 /// outside the ellipse (a hand, a shadow) are dropped and the shape measured again. Returns

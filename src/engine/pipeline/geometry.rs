@@ -210,7 +210,8 @@ fn unsheared_or_sheared(
 }
 
 /// Candidate geometries: the swept region's (any speed, but a thick or tilted object's
-/// silhouette can be off-centre), the trajectories' common ellipse (exact where points could
+/// silhouette can be off-centre), its sectors' tips where it is sectors, the trajectories'
+/// common ellipse (exact where points could
 /// be followed), and the flicker picture's most concentric one. The polar match itself
 /// decides: a wrong centre leaves inner rings that do not enclose the axis, and the frames
 /// then agree less. Each candidate is an outline (an imaged circle) and the image of the axis.
@@ -232,6 +233,9 @@ pub(super) fn choose_geometry(
         if let Some(s) = swept {
             candidates.push((s.ellipse, (t.cx, t.cy)));
         }
+    }
+    if let Some(tips) = swept.and_then(|s| s.tips) {
+        candidates.push((tips, (tips.cx, tips.cy)));
     }
     // With many agreeing tracks the object's ellipse is the tracks' own: judge it once.
     candidates.dedup();
