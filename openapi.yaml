@@ -1135,6 +1135,10 @@ components:
                    hint_excludes_all]
         timings_ms:
           type: object
+          description: >-
+            Wall time per stage in milliseconds, and `total`, the whole measurement's. The
+            stages after `decode` partly run while decoding goes on, so they can add up to
+            more than the total.
           additionalProperties: {type: number}
         clip: {$ref: '#/components/schemas/ClipInfo'}
 
@@ -1205,6 +1209,10 @@ components:
           items: {$ref: '#/components/schemas/MethodEstimate'}
         timings_ms:
           type: object
+          description: >-
+            Wall time per stage in milliseconds, and `total`, the whole measurement's. The
+            stages after `decode` partly run while decoding goes on, so they can add up to
+            more than the total.
           additionalProperties: {type: number}
         clip: {$ref: '#/components/schemas/ClipInfo'}
 

@@ -387,6 +387,8 @@ pub struct Measurement {
     /// Speed change over the analysed span, RPM per second (negative: slowing down).
     pub rpm_change_per_s: Option<f64>,
     pub flags: Vec<Flag>,
+    /// Wall time per stage, and `total`, the whole measurement's. The stages after `decode`
+    /// partly run while decoding goes on, so they can add up to more than the total.
     pub timings_ms: BTreeMap<String, f64>,
     pub clip: ClipInfo,
     pub diagnostics: Diagnostics,
