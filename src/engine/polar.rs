@@ -62,6 +62,8 @@ const SHEAR_STEPS: usize = 3;
 /// Relative weight of the two colour channels against luma: coloured markers on an
 /// otherwise symmetric object are what tell its arms apart.
 const CHROMA_WEIGHT: f32 = 1.5;
+/// Luma, B − Y and R − Y, as the rows of each ring are laid out.
+const CHANNEL_WEIGHTS: [f32; 3] = [1.0, CHROMA_WEIGHT, CHROMA_WEIGHT];
 /// Per-sample noise variance assumed when weighting rings, grey levels²: rings whose texture
 /// is at the noise level contribute little.
 const NOISE_VARIANCE: f32 = 4.0;
@@ -229,14 +231,14 @@ impl TapTable {
 }
 
 /// Bilinear samples of the three channels `read(i)` gives at pixel `i`, at every tap, into
-/// `signals` (ring by ring, channel by channel; NaN off the picture).
+/// `signals` (ring by ring, channel by channel; NaN off the picture): `width` pixels a row,
+/// `n` samples a ring.
 fn sample_rings(
     taps: &TapTable,
-    width: usize,
+    (width, n): (usize, usize),
     signals: &mut [f32],
     read: impl Fn(usize) -> [f32; 3],
 ) {
-    let n = taps.taps.len() / taps.valid.len().max(1);
     for (ring_taps, rows) in taps.taps.chunks(n).zip(signals.chunks_exact_mut(3 * n)) {
         let (luma, colour) = rows.split_at_mut(n);
         let (blue, red) = colour.split_at_mut(n);
@@ -352,19 +354,18 @@ impl PolarCorrelator {
         // One pass over the taps reads all three channels: matching on how the colour is
         // kept once per frame, not once per pixel read, lets the loop be compiled for each.
         match &frame.colour {
-            Colour::BlueRed([blue, red]) => sample_rings(taps, width, &mut signals, |i| {
+            Colour::BlueRed([blue, red]) => sample_rings(taps, (width, n), &mut signals, |i| {
                 let y = luma[i];
                 [y, f32::from(blue[i]) - y, f32::from(red[i]) - y]
             }),
-            Colour::Opponent([blue, red]) => sample_rings(taps, width, &mut signals, |i| {
+            Colour::Opponent([blue, red]) => sample_rings(taps, (width, n), &mut signals, |i| {
                 [luma[i], blue.data[i], red.data[i]]
             }),
         }
         for (ring, rows) in signals.chunks_exact_mut(3 * n).enumerate() {
             // Outer rings carry more angular information per degree.
             let radius_weight = (ring_radius(&self.grid, ring) / self.grid.radius_px) as f32;
-            let channel_weights = [1.0, CHROMA_WEIGHT, CHROMA_WEIGHT];
-            for (row, channel_weight) in rows.chunks_exact_mut(n).zip(channel_weights) {
+            for (row, channel_weight) in rows.chunks_exact_mut(n).zip(CHANNEL_WEIGHTS) {
                 normalise(row, taps.valid[ring], channel_weight * radius_weight);
             }
         }

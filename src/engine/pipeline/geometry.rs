@@ -66,6 +66,17 @@ struct Judge<'a> {
 }
 
 impl<'a> Judge<'a> {
+    /// A judge with nothing tried yet, undoing `shear` in every attempt.
+    fn new(timeline: &'a Timeline, options: &'a MeasureOptions, shear: Option<RowShear>) -> Self {
+        Self {
+            timeline,
+            options,
+            best: None,
+            polar_ms: 0.0,
+            shear,
+        }
+    }
+
     fn attempt(&mut self, outline: EllipseParams, axis: (f64, f64)) {
         let judging = Instant::now();
         let Some(map) = PlaneMap::from_ellipse_and_axis(&outline, axis) else {
@@ -130,20 +141,12 @@ impl<'a> Judge<'a> {
         .run()
     }
 
-    /// The best geometry with `found` undone (`outcome`: its polar pass so judged), and the
+    /// When a shear is found on the best geometry: that geometry with it undone, and the
     /// axis searched by agreement from it (a shear pulls the axis to where sheared frames
     /// agree best).
-    fn sheared_branch(
-        &self,
-        (found, outcome): (FoundShear, PolarOutcome),
-    ) -> (Judge<'a>, FoundShear) {
-        let mut branch = Judge {
-            timeline: self.timeline,
-            options: self.options,
-            best: None,
-            polar_ms: 0.0,
-            shear: Some(found.shear),
-        };
+    fn sheared_branch(&self, readout: Option<Readout>) -> Option<(Judge<'a>, FoundShear)> {
+        let (found, outcome) = self.search_shear(readout)?;
+        let mut branch = Judge::new(self.timeline, self.options, Some(found.shear));
         if let Some(best) = &self.best {
             branch.keep_if_better(GeometryAttempt::new(
                 best.outline,
@@ -153,7 +156,7 @@ impl<'a> Judge<'a> {
             ));
         }
         branch.try_agreement();
-        (branch, found)
+        Some((branch, found))
     }
 
     /// Under perspective the axis does not image at the outline's centre: search it (and
@@ -240,13 +243,7 @@ pub(super) fn choose_geometry(
     // With many agreeing tracks the object's ellipse is the tracks' own: judge it once.
     candidates.dedup();
     let stage = Instant::now();
-    let mut judge = Judge {
-        timeline,
-        options,
-        best: None,
-        polar_ms: 0.0,
-        shear: None,
-    };
+    let mut judge = Judge::new(timeline, options, None);
     for (outline, axis) in candidates {
         judge.attempt(outline, axis);
     }
@@ -254,15 +251,11 @@ pub(super) fn choose_geometry(
     // A shear found before the axis searches (which it pulls) or after them (when only the
     // searched axis shows it) is followed in a branch of its own.
     let early_geometry = judge.best.as_ref().map(|b| (b.outline, b.axis));
-    let mut sheared = judge
-        .search_shear(readout)
-        .map(|found| judge.sheared_branch(found));
+    let mut sheared = judge.sheared_branch(readout);
     judge.try_axis_searches();
     // Searched again only where the axis search moved the geometry.
     if sheared.is_none() && judge.best.as_ref().map(|b| (b.outline, b.axis)) != early_geometry {
-        sheared = judge
-            .search_shear(readout)
-            .map(|found| judge.sheared_branch(found));
+        sheared = judge.sheared_branch(readout);
     }
     let polar_ms = judge.polar_ms + sheared.as_ref().map_or(0.0, |(b, _)| b.polar_ms);
     timings.insert("rectify", ms(stage) - polar_ms);

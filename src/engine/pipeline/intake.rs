@@ -136,20 +136,23 @@ impl<'scope, 'a> Intake<'scope, 'a> {
         )
     }
 
+    /// The measurement of the complete excerpt `frames`, to run here or on a thread of its own.
+    fn excerpt_job(&self, frames: Vec<Frame>) -> impl FnOnce() -> ExcerptOutcome + Send + use<'a> {
+        let window = self.excerpt_window(&frames);
+        let (engine, readout, options, control) =
+            (self.engine, self.readout, self.options, self.control);
+        move || engine.measure_excerpt(frames, window, readout, options, control)
+    }
+
     /// Starts measuring the complete excerpt on its own thread; decoding goes on meanwhile.
     fn start_measuring(&mut self) {
         let Stage::Excerpt(frames) = &mut self.stage else {
             return;
         };
         let frames = std::mem::take(frames);
-        let window = self.excerpt_window(&frames);
-        let (engine, readout, options, control) =
-            (self.engine, self.readout, self.options, self.control);
+        let job = self.excerpt_job(frames);
         let measuring = tracing::Span::current();
-        let handle = self.scope.spawn(move || {
-            let _entered = measuring.enter();
-            engine.measure_excerpt(frames, window, readout, options, control)
-        });
+        let handle = self.scope.spawn(move || measuring.in_scope(job));
         self.stage = Stage::Measuring(handle, Vec::new());
     }
 
@@ -159,17 +162,7 @@ impl<'scope, 'a> Intake<'scope, 'a> {
         let started = Instant::now();
         let (outcome, waiting) =
             match std::mem::replace(&mut self.stage, Stage::Excerpt(Vec::new())) {
-                Stage::Excerpt(frames) => {
-                    let window = self.excerpt_window(&frames);
-                    let outcome = self.engine.measure_excerpt(
-                        frames,
-                        window,
-                        self.readout,
-                        self.options,
-                        self.control,
-                    );
-                    (outcome, Vec::new())
-                }
+                Stage::Excerpt(frames) => (self.excerpt_job(frames)(), Vec::new()),
                 Stage::Measuring(handle, waiting) => {
                     let outcome = handle
                         .join()

@@ -17,6 +17,7 @@ use super::timeline::Timeline;
 use crate::engine::decode::Readout;
 use crate::engine::polar::RowShear;
 use crate::engine::rectify::PlaneMap;
+use crate::engine::stats::parabolic_peak_offset;
 use crate::engine::types::MeasureOptions;
 
 /// The longest readout a phone takes (s): the shear is searched up to the turn the apparent
@@ -161,8 +162,8 @@ fn parabola_vertex(samples: &[(f64, f64)], best_u: f64, step: f64) -> Option<f64
             .map(|s| s.1)
     };
     let (below, here, above) = (at(best_u - step)?, at(best_u)?, at(best_u + step)?);
-    let curvature = below - 2.0 * here + above;
-    (curvature < 0.0).then(|| best_u + 0.5 * step * (below - above) / curvature)
+    let peaked = below - 2.0 * here + above < 0.0;
+    peaked.then(|| best_u + step * parabolic_peak_offset(below, here, above))
 }
 
 #[cfg(test)]
