@@ -285,6 +285,8 @@ async fn state_changing_requests_from_another_sites_page_are_refused() {
     let id = submit(&server.client, base, &clip).await;
 
     let foreign = upload_from_another_site(&server.client, &server, &clip).await;
+    // Its body was never read, so the connection is not offered for the next request.
+    assert_eq!(foreign.headers()["connection"], "close");
     assert_eq!(
         status_of(foreign).await,
         (403, "cross_origin_refused".into())

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use axum::extract::{FromRequestParts, Request, State};
 use axum::http::request::Parts;
-use axum::http::{HeaderMap, Method, header};
+use axum::http::{HeaderMap, HeaderValue, Method, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use sha2::{Digest, Sha256};
@@ -117,7 +117,7 @@ pub async fn authorize(
     next: Next,
 ) -> Response {
     if let Err(error) = same_origin(request.method(), request.headers()) {
-        return error.into_response();
+        return refuse(&request, error);
     }
     let path = request.uri().path();
     let admin_only = path == "/metrics";
@@ -128,14 +128,34 @@ pub async fn authorize(
         AuthMode::Open => Caller::Open,
         AuthMode::Keys => match identify(&state, request.headers()).await {
             Ok(key) => Caller::Key(key),
-            Err(error) => return error.into_response(),
+            Err(error) => return refuse(&request, error),
         },
     };
     if admin_only && matches!(&caller, Caller::Key(key) if !key.admin) {
-        return ApiError::AdminRequired.into_response();
+        return refuse(&request, ApiError::AdminRequired);
     }
     request.extensions_mut().insert(caller);
     next.run(request).await
+}
+
+/// A refusal at the door: the body of a caller not let in is not read (that would let anyone
+/// make the server read uploads). Its rest is still on the wire, so the connection cannot carry
+/// another request: say so, or a client that reuses it (reqwest, browsers) has its next request
+/// cut off when the server drops the connection.
+fn refuse(request: &Request, error: ApiError) -> Response {
+    let mut response = error.into_response();
+    let has_body = request.headers().contains_key(header::TRANSFER_ENCODING)
+        || request
+            .headers()
+            .get(header::CONTENT_LENGTH)
+            .and_then(|v| v.to_str().ok())
+            .is_some_and(|v| v.trim() != "0");
+    if has_body {
+        response
+            .headers_mut()
+            .insert(header::CONNECTION, HeaderValue::from_static("close"));
+    }
+    response
 }
 
 async fn identify(state: &AppState, headers: &HeaderMap) -> Result<Arc<ApiKey>, ApiError> {
