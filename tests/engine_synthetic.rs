@@ -624,6 +624,33 @@ fn a_blur_past_half_the_blade_pitch_is_read_as_its_mirror_and_leaves_the_answer_
 }
 
 #[test]
+fn a_blurred_fan_the_frame_rate_all_but_freezes_is_not_taken_for_a_slow_one() {
+    // 740 RPM at 60 fps: 74°/frame of a 5-blade fan (72° pitch) looks like 2°/frame, 20 RPM.
+    // With the shutter open half the frame its edges are smeared over far more than 2°, so
+    // 20 RPM cannot have made the picture; without the exposure time nothing tells 740 from
+    // 700 backwards or the faster look-alikes. It came out `ok` 20 RPM.
+    let spec = SynthSpec {
+        exposure_frac: 0.5,
+        ..rotor(fan(5, BladeWidth::Normal, false, false), 740.0, 60.0, 60)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    assert!(m.flags.contains(&Flag::Aliased), "{m:?}");
+    assert_truth_among_candidates(&m, 740.0);
+    let rank = |rpm: f64| m.candidates.iter().position(|c| (c.rpm - rpm).abs() < 1.0);
+    assert!(rank(20.0) > rank(740.0), "{:?}", m.candidates);
+    // The same fan turning 20 RPM, the shutter open the whole frame: its own 2° smear does
+    // not rule it out.
+    let slow = SynthSpec {
+        exposure_frac: 1.0,
+        ..rotor(fan(5, BladeWidth::Normal, false, false), 20.0, 60.0, 60)
+    };
+    let m = measure(&slow, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ok, "{m:?}");
+    assert!(relative_error(&m, 20.0) < 0.01, "{m:?}");
+}
+
+#[test]
 fn the_rolling_shutter_rules_out_a_fans_slow_backward_alias() {
     // 900 RPM at 60 fps: 90°/frame of a 5-blade fan looks like 18°/frame backwards (180 RPM).
     // Its rows, read out over 15 ms, show it turned up to 81° further from the top row to the

@@ -35,13 +35,13 @@ pub struct MotionBlur {
 /// frames mostly average noise; rings, not frames, bring independent texture.
 const MAX_FRAMES: usize = 16;
 /// Samples around each ring: 0.35° apart, finer than a pixel at the rim of a 150 px object.
-const ANGLES: usize = 1024;
+pub(super) const ANGLES: usize = 1024;
 /// Rings, spread between these fractions of the object's radius: the hub has too little
 /// angular detail, the rim risks the background.
 const RINGS: usize = 12;
 const RING_SPAN: (f64, f64) = (0.3, 0.9);
 /// Fewest rings (on the picture, with texture above the noise) for an answer.
-const MIN_RINGS: usize = 4;
+pub(super) const MIN_RINGS: usize = 4;
 /// Smallest object radius (plane pixels) worth reading: below it a blur of a few degrees is
 /// a pixel or two even at the rim.
 const MIN_RADIUS_PX: f64 = 24.0;
@@ -68,8 +68,8 @@ const MOVING_FRACTION: f64 = 0.6;
 
 /// One ring's angular power spectrum (harmonics 0..=ANGLES/2) of what turns with the object.
 #[derive(Debug, Clone)]
-struct RingPower {
-    radius_px: f64,
+pub(super) struct RingPower {
+    pub radius_px: f64,
     power: Vec<f64>,
 }
 
@@ -159,7 +159,7 @@ fn spread_indices(len: usize, count: usize) -> Vec<usize> {
 /// the object looks the same at the sampled orientations (at 120° per frame, every third
 /// harmonic: a false 120° lobe), and beats frame differences, whose spectrum carries the
 /// inter-frame turn's own null pattern (a difference of two turned copies is a blur lobe).
-fn ring_power(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Vec<RingPower> {
+pub(super) fn ring_power(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Vec<RingPower> {
     let chosen = spread(frames);
     if chosen.len() < 3 {
         return Vec::new();
@@ -245,7 +245,10 @@ fn fill_gaps(power: &mut [f64], known: &[bool]) {
 /// The noise floor is read where the pixel grid's finest detail lies (60–90 % of the
 /// pixel Nyquist harmonic πr), where neither texture nor blur leave power, and subtracted;
 /// detail finer than [`CUT_WAVELENGTH_PX`] is tapered off, since differentiating lifts noise.
-fn derivative_autocorrelation(ring: &RingPower, inverse: &dyn Fft<f64>) -> Option<Vec<f64>> {
+pub(super) fn derivative_autocorrelation(
+    ring: &RingPower,
+    inverse: &dyn Fft<f64>,
+) -> Option<Vec<f64>> {
     let half = ANGLES / 2;
     let nyquist = (PI * ring.radius_px).min(half as f64);
     let band: Vec<f64> = (1..=half)
@@ -253,11 +256,11 @@ fn derivative_autocorrelation(ring: &RingPower, inverse: &dyn Fft<f64>) -> Optio
         .map(|m| ring.power[m])
         .collect();
     let floor = super::stats::median(&band).unwrap_or(0.0);
-    let cut = 2.0 * PI * ring.radius_px / CUT_WAVELENGTH_PX;
+    let cut = cut_harmonic(ring.radius_px);
     let mut spectrum = vec![Complex64::new(0.0, 0.0); ANGLES];
     let (mut signal, mut noise) = (0.0, 0.0);
     for m in (1..=half).take_while(|&m| (m as f64) < cut) {
-        let taper = 0.5 * (1.0 + (PI * m as f64 / cut).cos());
+        let taper = taper(m, cut);
         signal += (ring.power[m] - floor).max(0.0);
         noise += floor;
         let d = (m * m) as f64 * (ring.power[m] - floor).max(0.0) * taper;
@@ -270,6 +273,16 @@ fn derivative_autocorrelation(ring: &RingPower, inverse: &dyn Fft<f64>) -> Optio
     inverse.process(&mut spectrum);
     let zero = spectrum[0].re;
     Some(spectrum[..=half].iter().map(|c| c.re / zero).collect())
+}
+
+/// The harmonic at which a ring of `radius_px` reaches [`CUT_WAVELENGTH_PX`].
+pub(super) fn cut_harmonic(radius_px: f64) -> f64 {
+    2.0 * PI * radius_px / CUT_WAVELENGTH_PX
+}
+
+/// The raised-cosine taper on harmonic `m` below the `cut` harmonic.
+pub(super) fn taper(m: usize, cut: f64) -> f64 {
+    0.5 * (1.0 + (PI * m as f64 / cut).cos())
 }
 
 /// The deepest minimum of `curve` past the first two lags (degrees, depth).

@@ -23,6 +23,7 @@ pub mod rectify;
 pub mod refine;
 pub mod shutter;
 pub mod similarity;
+pub mod smear;
 pub mod stats;
 pub mod track;
 pub mod types;

@@ -42,6 +42,9 @@ const COLOUR_MARGIN: f64 = 0.15;
 const SHEAR_FREE_STEP: f64 = 0.1;
 /// Slack on the motion-blur arc: the arc is measured to about a quarter.
 const BLUR_SLACK: f64 = 0.3;
+/// Slack on the edges' smear: sharp edges read up to 2.7° (case matrix), the pixel scale
+/// the smear's reading does not fully take off.
+const SMEAR_MARGIN_DEG: f64 = 3.0;
 
 pub(super) struct Decision {
     /// The measured hypothesis the answer's angles come from.
@@ -66,6 +69,9 @@ pub(super) struct Cues<'a> {
     /// Arc turned while the shutter was open, degrees, read from the frames (weighed only
     /// with `options.exposure_s`).
     pub blur_arc_deg: Option<f64>,
+    /// The least arc the object's edges are smeared over within a frame, degrees (see
+    /// [`crate::engine::smear`]): no speed turning less per frame made the picture.
+    pub edge_smear_deg: Option<f64>,
     /// The rolling shutter's shear, when clear, read against a hypothesis's turn for an
     /// object that looks the same every so many degrees (read only where it could matter).
     pub read_shear: &'a dyn Fn(&Hypothesis, f64) -> Option<Shear>,
@@ -87,6 +93,8 @@ struct Rung {
     origin: CandidateOrigin,
     /// Whether the blur within a frame allows it.
     blur_allows: bool,
+    /// Whether it turns far enough in a frame interval to smear the edges as they are.
+    smear_allows: bool,
     /// Whether the rolling shutter's shear allows it.
     shear_allows: bool,
     /// A hypothesis off the chosen one's ladder (it correlates less well, or as well).
@@ -96,7 +104,7 @@ struct Rung {
 impl Rung {
     /// Whether the picture within a frame (blur and shear) allows it.
     fn physics_allows(&self) -> bool {
-        self.blur_allows && self.shear_allows
+        self.blur_allows && self.smear_allows && self.shear_allows
     }
 
     fn rpm(&self) -> f64 {
@@ -218,7 +226,7 @@ fn shear_could_matter(step: f64, fold_deg: f64) -> bool {
     fold_deg < 360.0 || step.abs() >= SHEAR_FREE_STEP * 360.0
 }
 
-/// Why the frames alone cannot settle the speed: the blur or the shear within a frame rules
+/// Why the frames alone cannot settle the speed: the blur, the edges' smear or the shear within a frame rules
 /// out the slowest speed that fits them (`excluded`), or their step is close to where speeds
 /// cannot be told apart.
 fn limit_note(
@@ -233,6 +241,14 @@ fn limit_note(
             "the blur within a frame ({:.0}°) does not fit the exposure time at {:.0} RPM, \
              the slowest speed that fits the frames: it turns faster than they show",
             cues.blur_arc_deg.unwrap_or(0.0),
+            slowest.rpm()
+        )
+    } else if let Some(slowest) = excluded.filter(|r| !r.smear_allows) {
+        format!(
+            "the object's edges are smeared over {:.0}° within a frame, further than {:.0} RPM, \
+             the slowest speed that fits the frames, turns in a frame interval: it turns \
+             faster than they show",
+            cues.edge_smear_deg.unwrap_or(0.0),
             slowest.rpm()
         )
     } else if let (Some(slowest), Some(shear)) = (excluded, shear) {
@@ -513,6 +529,7 @@ fn rungs(
     let dt = cues.frame_interval;
     let measured_step = chosen.model.omega * dt;
     let allows = |rate: f64| blur_allows(rate, fold_deg, cues);
+    let smear_allows = |rate: f64| smear_allows(rate, cues);
     let shear_allows = |rate: f64| shear.is_none_or(|s| s.allows(rate));
     // Whole turns apart, to rounding (a remainder just under 360° is a whole turn too).
     let whole_turns = |step: f64| {
@@ -532,6 +549,7 @@ fn rungs(
                 CandidateOrigin::Symmetry
             },
             blur_allows: allows(rate),
+            smear_allows: smear_allows(rate),
             shear_allows: shear_allows(rate),
             rival: false,
         })
@@ -542,6 +560,7 @@ fn rungs(
             score: h.score,
             origin: CandidateOrigin::Symmetry,
             blur_allows: allows(h.model.omega),
+            smear_allows: smear_allows(h.model.omega),
             shear_allows: shear_allows(h.model.omega),
             rival: true,
         });
@@ -567,6 +586,13 @@ fn blur_allows(rate_deg_s: f64, fold_deg: f64, cues: &Cues<'_>) -> bool {
     let arc = fold_arc(arc, fold_deg);
     let tolerance = BLUR_SLACK * expected.max(arc) + 1.0;
     (arc - expected).abs() <= tolerance
+}
+
+/// Whether a speed turns far enough in a frame interval to have smeared the object's edges as
+/// far as they are, the shutter open at most that long (less [`SMEAR_MARGIN_DEG`]).
+fn smear_allows(rate_deg_s: f64, cues: &Cues<'_>) -> bool {
+    cues.edge_smear_deg
+        .is_none_or(|smear| rate_deg_s.abs() * cues.frame_interval + SMEAR_MARGIN_DEG >= smear)
 }
 
 /// How the answer among the rungs was settled.

@@ -40,6 +40,7 @@ use super::image::Frame;
 use super::locate::{SweptRegion, swept_region};
 use super::rectify::Rectification;
 use super::shutter::{Shear, rolling_shutter_shear};
+use super::smear::edge_smear_deg;
 use super::track::Tracker;
 use super::types::{
     ClipInfo, Diagnostics, EllipseParams, Flag, MeasureOptions, Measurement, Method, Status,
@@ -133,11 +134,13 @@ impl Timings {
 struct ObjectCues {
     coloured: bool,
     blur: Option<MotionBlur>,
+    /// The least blur the object's edges show (degrees), with or without the exposure time.
+    edge_smear_deg: Option<f64>,
 }
 
 /// Whether the object carries colour, and the motion blur worth weighing: sharp texture can
 /// read as blur, so the arc is only read with the exposure time, where it must match one
-/// speed's own blur.
+/// speed's own blur; the edges' smear, a bound the arc's reading cannot give, is always read.
 fn object_cues(
     timeline: &Timeline,
     geometry: Option<&ChosenGeometry>,
@@ -150,6 +153,8 @@ fn object_cues(
     let radius = g.map.plane_radius(&g.outline);
     let frames = timeline.window_frames();
     let chroma_spread = colour::chroma_spread(frames, &g.map, radius, POLAR_RING);
+    let edge_smear_deg = edge_smear_deg(frames, &g.map, radius);
+    tracing::debug!(?edge_smear_deg, "edge smear");
     tracing::debug!(chroma_spread, "object colour");
     let blur = options.exposure_s.and_then(|_| {
         let blur = motion_blur(frames, &g.map, radius);
@@ -164,6 +169,7 @@ fn object_cues(
     ObjectCues {
         coloured: colour::is_coloured(chroma_spread),
         blur,
+        edge_smear_deg,
     }
 }
 
@@ -360,6 +366,7 @@ impl Engine {
                 tracks: tracks_rate,
                 frame_interval: timeline.frame_interval,
                 blur_arc_deg: cues.blur.map(|b| b.arc_deg),
+                edge_smear_deg: cues.edge_smear_deg,
                 read_shear: &read_shear,
                 coloured: cues.coloured,
                 low_texture: flags::low_texture(swept.as_ref(), Some(p.lag1_score)),
