@@ -1201,6 +1201,12 @@ components:
               description: >-
                 Degrees the object turned while a rolling shutter read one frame out, undone
                 before the polar match; absent or null when none was found.
+            edge_smear_deg:
+              type: [number, 'null']
+              description: >-
+                The least arc, degrees, the object's edges are smeared over within a frame (a
+                lower bound on its turn per frame interval, read without the exposure time);
+                null when the frames cannot tell.
             notes:
               type: array
               items: {type: string}

@@ -651,6 +651,37 @@ fn a_blurred_fan_the_frame_rate_all_but_freezes_is_not_taken_for_a_slow_one() {
 }
 
 #[test]
+fn a_fan_blurred_past_its_blades_width_over_a_sharp_background_is_not_taken_for_a_slow_one() {
+    // 620 RPM at 30 fps: 124°/frame of a 3-blade fan looks like 4°/frame, 20 RPM. Half open,
+    // the shutter smears the 30° blades over 62°: faint ramps over the sharp background
+    // between them, which read as sharp edges until only what moves was read. It came out
+    // `ok` 20 RPM.
+    let spec = SynthSpec {
+        exposure_frac: 0.5,
+        ..rotor(fan(3, BladeWidth::Normal, false, false), 620.0, 30.0, 60)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    assert_truth_among_candidates(&m, 620.0);
+    let smear = m.diagnostics.edge_smear_deg.expect("a smear reading");
+    assert!((7.0..=62.0).contains(&smear), "{smear}");
+}
+
+#[test]
+fn a_picture_the_rolling_shutter_shears_past_following_is_not_answered_ok() {
+    // A disc at 1080 RPM, 30 fps, read out over 20 ms: it turns 130° from the top row to the
+    // bottom one, so every frame is a different spiral. Consecutive frames still match
+    // somewhere, but no one speed explains the window. It came out `ok` 599 RPM.
+    let spec = SynthSpec {
+        readout_s: 0.02,
+        frames: 60,
+        ..base(1080.0)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_ne!(m.status, Status::Ok, "{m:?}");
+}
+
+#[test]
 fn the_rolling_shutter_rules_out_a_fans_slow_backward_alias() {
     // 900 RPM at 60 fps: 90°/frame of a 5-blade fan looks like 18°/frame backwards (180 RPM).
     // Its rows, read out over 15 ms, show it turned up to 81° further from the top row to the

@@ -71,6 +71,9 @@ const MOVING_FRACTION: f64 = 0.6;
 pub(super) struct RingPower {
     pub radius_px: f64,
     power: Vec<f64>,
+    /// The power of what changes from frame to frame alone: the spectrum less that of the
+    /// ring's mean over the frames.
+    moving: Vec<f64>,
 }
 
 /// The blur arc of the object `map` places, `radius_px` in plane pixels; `None` when the
@@ -191,9 +194,11 @@ pub(super) fn ring_power(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Ve
                     Some(buffer)
                 })
                 .collect::<Option<Vec<_>>>()?;
+            let (power, moving) = moving_power(&spectra);
             Some(RingPower {
                 radius_px: radius,
-                power: moving_power(&spectra),
+                power,
+                moving,
             })
         })
         .collect()
@@ -201,19 +206,21 @@ pub(super) fn ring_power(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Ve
 
 /// Mean power per harmonic over the frames' `spectra`, harmonics that hardly change from
 /// frame to frame ([`MOVING_FRACTION`]) filled in from their neighbours.
-fn moving_power(spectra: &[Vec<Complex64>]) -> Vec<f64> {
+fn moving_power(spectra: &[Vec<Complex64>]) -> (Vec<f64>, Vec<f64>) {
     let count = spectra.len() as f64;
     let scale = 1.0 / (ANGLES * ANGLES) as f64;
     let mut known = vec![false; ANGLES / 2 + 1];
     let mut power = vec![0.0; ANGLES / 2 + 1];
+    let mut moving = vec![0.0; ANGLES / 2 + 1];
     for m in 1..=ANGLES / 2 {
         let mean = spectra.iter().map(|s| s[m]).sum::<Complex64>() / count;
         let total = spectra.iter().map(|s| s[m].norm_sqr()).sum::<f64>() / count;
         power[m] = total * scale;
+        moving[m] = (total - mean.norm_sqr()).max(0.0) * scale;
         known[m] = total > 0.0 && total - mean.norm_sqr() >= MOVING_FRACTION * total;
     }
     fill_gaps(&mut power, &known);
-    power
+    (power, moving)
 }
 
 /// Replaces the values not `known` by linear interpolation between the nearest known ones
@@ -245,25 +252,38 @@ fn fill_gaps(power: &mut [f64], known: &[bool]) {
 /// The noise floor is read where the pixel grid's finest detail lies (60–90 % of the
 /// pixel Nyquist harmonic πr), where neither texture nor blur leave power, and subtracted;
 /// detail finer than [`CUT_WAVELENGTH_PX`] is tapered off, since differentiating lifts noise.
-pub(super) fn derivative_autocorrelation(
+fn derivative_autocorrelation(ring: &RingPower, inverse: &dyn Fft<f64>) -> Option<Vec<f64>> {
+    spectrum_derivative_autocorrelation(ring.radius_px, &ring.power, inverse)
+}
+
+/// [`derivative_autocorrelation`] of the moving part alone.
+pub(super) fn moving_derivative_autocorrelation(
     ring: &RingPower,
     inverse: &dyn Fft<f64>,
 ) -> Option<Vec<f64>> {
+    spectrum_derivative_autocorrelation(ring.radius_px, &ring.moving, inverse)
+}
+
+fn spectrum_derivative_autocorrelation(
+    radius_px: f64,
+    power: &[f64],
+    inverse: &dyn Fft<f64>,
+) -> Option<Vec<f64>> {
     let half = ANGLES / 2;
-    let nyquist = (PI * ring.radius_px).min(half as f64);
+    let nyquist = (PI * radius_px).min(half as f64);
     let band: Vec<f64> = (1..=half)
         .filter(|&m| (0.6 * nyquist..=0.9 * nyquist).contains(&(m as f64)))
-        .map(|m| ring.power[m])
+        .map(|m| power[m])
         .collect();
     let floor = super::stats::median(&band).unwrap_or(0.0);
-    let cut = cut_harmonic(ring.radius_px);
+    let cut = cut_harmonic(radius_px);
     let mut spectrum = vec![Complex64::new(0.0, 0.0); ANGLES];
     let (mut signal, mut noise) = (0.0, 0.0);
     for m in (1..=half).take_while(|&m| (m as f64) < cut) {
         let taper = taper(m, cut);
-        signal += (ring.power[m] - floor).max(0.0);
+        signal += (power[m] - floor).max(0.0);
         noise += floor;
-        let d = (m * m) as f64 * (ring.power[m] - floor).max(0.0) * taper;
+        let d = (m * m) as f64 * (power[m] - floor).max(0.0) * taper;
         spectrum[m] = Complex64::new(d, 0.0);
         spectrum[ANGLES - m] = Complex64::new(d, 0.0);
     }

@@ -354,6 +354,10 @@ pub struct Diagnostics {
     /// before the polar match; absent when none was found (a global shutter, a slow turn).
     #[serde(default)]
     pub rolling_shutter_turn_deg: Option<f64>,
+    /// The least arc (degrees) the object's edges are smeared over within a frame: a lower
+    /// bound on its turn per frame interval, read without the exposure time.
+    #[serde(default)]
+    pub edge_smear_deg: Option<f64>,
     pub notes: Vec<String>,
 }
 

@@ -42,8 +42,8 @@ const COLOUR_MARGIN: f64 = 0.15;
 const SHEAR_FREE_STEP: f64 = 0.1;
 /// Slack on the motion-blur arc: the arc is measured to about a quarter.
 const BLUR_SLACK: f64 = 0.3;
-/// Slack on the edges' smear: sharp edges read up to 2.7° (case matrix), the pixel scale
-/// the smear's reading does not fully take off.
+/// Slack on the edges' smear: sharp edges read up to 2.3° (case matrix; the DGBP clips up
+/// to 1.1°), the pixel scale the smear's reading does not fully take off.
 const SMEAR_MARGIN_DEG: f64 = 3.0;
 
 pub(super) struct Decision {

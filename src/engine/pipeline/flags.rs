@@ -9,8 +9,8 @@ pub(super) struct Evidence<'a> {
     /// Reliable trajectories, when the tracks method ran.
     pub tracks_kept: Option<usize>,
     pub swept: Option<&'a SweptRegion>,
-    /// Median consecutive-frame correlation of the polar pass, when it ran.
-    pub polar_lag1_score: Option<f64>,
+    /// How well the polar pass followed the frames (`PolarOutcome::follow_score`), when it ran.
+    pub polar_follow_score: Option<f64>,
     /// Each method's rate, deg/s.
     pub tracks_rate: Option<f64>,
     pub homography_rate: Option<f64>,
@@ -21,8 +21,8 @@ pub(super) struct Evidence<'a> {
 
 /// Whether the object shows too little texture, or its motion is followed too weakly, for
 /// its frames to be trusted on their own.
-pub(super) fn low_texture(swept: Option<&SweptRegion>, polar_lag1_score: Option<f64>) -> bool {
-    swept.is_none_or(|s| s.contrast < 2.0) || polar_lag1_score.is_some_and(|s| s < 0.3)
+pub(super) fn low_texture(swept: Option<&SweptRegion>, polar_follow_score: Option<f64>) -> bool {
+    swept.is_none_or(|s| s.contrast < 2.0) || polar_follow_score.is_some_and(|s| s < 0.3)
 }
 
 /// The flags the evidence raises.
@@ -34,7 +34,7 @@ pub(super) fn quality_flags(e: &Evidence<'_>) -> Vec<Flag> {
     if e.tracks_kept.is_some_and(|kept| kept < 5) {
         flags.push(Flag::TooFewReliablePoints);
     }
-    if low_texture(e.swept, e.polar_lag1_score) {
+    if low_texture(e.swept, e.polar_follow_score) {
         flags.push(Flag::LowTexture);
     }
     if let Some(p) = e.polar_rate.map(f64::abs) {

@@ -369,7 +369,7 @@ impl Engine {
                 edge_smear_deg: cues.edge_smear_deg,
                 read_shear: &read_shear,
                 coloured: cues.coloured,
-                low_texture: flags::low_texture(swept.as_ref(), Some(p.lag1_score)),
+                low_texture: flags::low_texture(swept.as_ref(), Some(p.follow_score())),
                 colour_agreement: &colour_agreement,
                 options,
             };
@@ -448,7 +448,7 @@ impl Engine {
             view_angle_deg,
             tracks_kept: tracks.as_ref().map(|t| t.kept),
             swept: swept.as_ref(),
-            polar_lag1_score: polar.as_ref().map(|p| p.lag1_score),
+            polar_follow_score: polar.as_ref().map(PolarOutcome::follow_score),
             tracks_rate: tracks_rate.map(|r| r.rate_deg_s),
             homography_rate: plane.as_ref().map(|p| p.rate_deg_s),
             polar_rate: polar_window_rate.map(|(r, _)| r),
@@ -503,6 +503,7 @@ impl Engine {
             self_similarity_period_s: period.as_ref().map(|p| p.seconds),
             view_angle_deg,
             rolling_shutter_turn_deg,
+            edge_smear_deg: cues.edge_smear_deg,
             notes,
         };
         let measurement = Measurement {

@@ -28,6 +28,16 @@ pub(super) struct PolarOutcome {
     pub lag1_score: f64,
 }
 
+impl PolarOutcome {
+    /// How well the frames were followed: consecutive frames' best match, and the best
+    /// hypothesis's over the window. A picture a strong rolling shutter shears differently
+    /// in every frame still matches its neighbour somewhere, yet no one speed explains it.
+    pub fn follow_score(&self) -> f64 {
+        let best = self.hypotheses.first().map_or(0.0, |h| h.score);
+        self.lag1_score.min(best)
+    }
+}
+
 /// How finely the polar method samples the object: (rings, samples per ring).
 #[derive(Clone, Copy)]
 pub(super) struct PolarDetail(pub usize, pub usize);
