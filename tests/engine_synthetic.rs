@@ -682,6 +682,30 @@ fn a_picture_the_rolling_shutter_shears_past_following_is_not_answered_ok() {
 }
 
 #[test]
+fn half_a_fold_a_frame_is_one_speed_either_way_and_a_range_holding_it_settles_it() {
+    // 300 RPM at 30 fps: 60°/frame of a 3-blade fan, half its 120° pitch, which the frames
+    // show as 60° forwards or backwards: one speed, listed once. With a range that holds it
+    // (and no other rung) it came out ambiguous between 299.999 and 300.001.
+    let spec = rotor(fan(3, BladeWidth::Normal, false, false), 300.0, 30.0, 45);
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    assert_truth_among_candidates(&m, 300.0);
+    for (i, a) in m.candidates.iter().enumerate() {
+        for b in &m.candidates[i + 1..] {
+            assert!((a.rpm - b.rpm).abs() > 0.01, "{:?}", m.candidates);
+        }
+    }
+    let hinted = MeasureOptions {
+        expected_rpm: Some(RpmRange::new(270.0, 330.0).unwrap()),
+        ..MeasureOptions::default()
+    };
+    let m = measure(&spec, &hinted);
+    assert_eq!(m.status, Status::Ok, "{m:?}");
+    assert_eq!(m.decided_by, Some(DecidedBy::ExpectedRpm), "{m:?}");
+    assert!(relative_error(&m, 300.0) < 0.01, "{m:?}");
+}
+
+#[test]
 fn the_rolling_shutter_rules_out_a_fans_slow_backward_alias() {
     // 900 RPM at 60 fps: 90°/frame of a 5-blade fan looks like 18°/frame backwards (180 RPM).
     // Its rows, read out over 15 ms, show it turned up to 81° further from the top row to the

@@ -36,6 +36,8 @@ const LADDER_TURNS_PER_FRAME: f64 = 1.5;
 const LADDER_MIN_RPM: f64 = 3000.0;
 /// A hypothesis this close (degrees per frame, modulo the fold) to a rung is that rung.
 const SAME_RUNG_DEG: f64 = 3.0;
+/// Speeds this close (relative) are one answer: far finer than any measurement resolves.
+const SAME_SPEED_FRACTION: f64 = 5e-4;
 /// Colour must agree this much better with one of equally good hypotheses to pick it.
 const COLOUR_MARGIN: f64 = 0.15;
 /// See [`shear_could_matter`].
@@ -187,6 +189,7 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
             .then(a.rival.cmp(&b.rival))
             .then(a.rate_deg_s.abs().total_cmp(&b.rate_deg_s.abs()))
     });
+    merge_equal_speeds(&mut rungs);
     let in_doubt = close_rivals || near_limit || past_limit || cues.low_texture;
     let decided_by = match settle(&mut rungs, cues, in_doubt) {
         Settled::By(by) => Some(by),
@@ -593,6 +596,21 @@ fn blur_allows(rate_deg_s: f64, fold_deg: f64, cues: &Cues<'_>) -> bool {
 fn smear_allows(rate_deg_s: f64, cues: &Cues<'_>) -> bool {
     cues.edge_smear_deg
         .is_none_or(|smear| rate_deg_s.abs() * cues.frame_interval + SMEAR_MARGIN_DEG >= smear)
+}
+
+/// Keeps the first (most plausible) of rungs with the same speed to within
+/// [`SAME_SPEED_FRACTION`]: a step of half a fold is on the ladder both ways, at one speed
+/// either way, and the answer reports no direction. Counted twice, a range holding that one
+/// speed would not settle it.
+fn merge_equal_speeds(rungs: &mut Vec<Rung>) {
+    let mut kept: Vec<Rung> = Vec::with_capacity(rungs.len());
+    for rung in rungs.drain(..) {
+        let same = |k: &Rung| (k.rpm() - rung.rpm()).abs() <= SAME_SPEED_FRACTION * rung.rpm();
+        if !kept.iter().any(same) {
+            kept.push(rung);
+        }
+    }
+    *rungs = kept;
 }
 
 /// How the answer among the rungs was settled.
