@@ -68,7 +68,7 @@ const MOVING_FRACTION: f64 = 0.6;
 
 /// One ring's angular power spectrum (harmonics 0..=ANGLES/2) of what turns with the object.
 #[derive(Debug, Clone)]
-pub(super) struct RingPower {
+pub struct RingPower {
     pub radius_px: f64,
     power: Vec<f64>,
     /// The power of what changes from frame to frame alone: the spectrum less that of the
@@ -76,18 +76,19 @@ pub(super) struct RingPower {
     moving: Vec<f64>,
 }
 
-/// The blur arc of the object `map` places, `radius_px` in plane pixels; `None` when the
-/// frames cannot tell: too few frames or too small an object, too little of it on the
-/// picture, or too little texture above the noise.
-pub fn motion_blur(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Option<MotionBlur> {
+/// The blur arc of an object `radius_px` in plane pixels, from its `rings` (see
+/// [`ring_power`]); `None` when the frames cannot tell: too few frames or too small an
+/// object, too little of it on the picture, or too little texture above the noise.
+pub fn motion_blur(rings: &[RingPower], radius_px: f64) -> Option<MotionBlur> {
     if radius_px.is_nan() || radius_px < MIN_RADIUS_PX {
         return None;
     }
-    let rings = ring_power(frames, map, radius_px);
     let inverse = FftPlanner::new().plan_fft_inverse(ANGLES);
     let curves: Vec<Vec<f64>> = rings
         .iter()
-        .filter_map(|ring| derivative_autocorrelation(ring, inverse.as_ref()))
+        .filter_map(|ring| {
+            derivative_autocorrelation(ring.radius_px, &ring.power, inverse.as_ref())
+        })
         .collect();
     if curves.len() < MIN_RINGS {
         return None;
@@ -99,7 +100,7 @@ pub fn motion_blur(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Option<M
         }
     }
     let (lag_deg, depth) = deepest(&mean);
-    let order = symmetry_order(&rings);
+    let order = symmetry_order(rings);
     let needed = match order {
         Some(order) if is_half_period(lag_deg, order) => HALF_PERIOD_LOBE,
         _ => BLUR_LOBE,
@@ -153,7 +154,9 @@ fn spread_indices(len: usize, count: usize) -> Vec<usize> {
     out
 }
 
-/// Each ring's power spectrum over the spread frames; rings off the picture are left out.
+/// Each ring's power spectrum over the spread frames of the object `map` places (`radius_px`
+/// in plane pixels); rings off the picture are left out. Both cues within a frame, the blur
+/// and the edges' smear ([`super::smear`]), read them.
 ///
 /// Static parts (background through the object, a housing, a grille) must not count as
 /// sharp. A harmonic of a static part is the same in every frame, while the object's turns
@@ -162,7 +165,7 @@ fn spread_indices(len: usize, count: usize) -> Vec<usize> {
 /// the object looks the same at the sampled orientations (at 120° per frame, every third
 /// harmonic: a false 120° lobe), and beats frame differences, whose spectrum carries the
 /// inter-frame turn's own null pattern (a difference of two turned copies is a blur lobe).
-pub(super) fn ring_power(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Vec<RingPower> {
+pub fn ring_power(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Vec<RingPower> {
     let chosen = spread(frames);
     if chosen.len() < 3 {
         return Vec::new();
@@ -205,7 +208,8 @@ pub(super) fn ring_power(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Ve
 }
 
 /// Mean power per harmonic over the frames' `spectra`, harmonics that hardly change from
-/// frame to frame ([`MOVING_FRACTION`]) filled in from their neighbours.
+/// frame to frame ([`MOVING_FRACTION`]) filled in from their neighbours; and the power of
+/// the change alone (the spectra less their mean).
 fn moving_power(spectra: &[Vec<Complex64>]) -> (Vec<f64>, Vec<f64>) {
     let count = spectra.len() as f64;
     let scale = 1.0 / (ANGLES * ANGLES) as f64;
@@ -215,9 +219,10 @@ fn moving_power(spectra: &[Vec<Complex64>]) -> (Vec<f64>, Vec<f64>) {
     for m in 1..=ANGLES / 2 {
         let mean = spectra.iter().map(|s| s[m]).sum::<Complex64>() / count;
         let total = spectra.iter().map(|s| s[m].norm_sqr()).sum::<f64>() / count;
+        let changing = total - mean.norm_sqr();
         power[m] = total * scale;
-        moving[m] = (total - mean.norm_sqr()).max(0.0) * scale;
-        known[m] = total > 0.0 && total - mean.norm_sqr() >= MOVING_FRACTION * total;
+        moving[m] = changing.max(0.0) * scale;
+        known[m] = total > 0.0 && changing >= MOVING_FRACTION * total;
     }
     fill_gaps(&mut power, &known);
     (power, moving)
@@ -246,25 +251,22 @@ fn fill_gaps(power: &mut [f64], known: &[bool]) {
     }
 }
 
-/// The ring's angular derivative's autocorrelation, normalised to 1 at lag 0, for lags
+/// [`derivative_autocorrelation`] of what changes from frame to frame on `ring` alone.
+pub(super) fn moving_derivative_autocorrelation(
+    ring: &RingPower,
+    inverse: &dyn Fft<f64>,
+) -> Option<Vec<f64>> {
+    derivative_autocorrelation(ring.radius_px, &ring.moving, inverse)
+}
+
+/// The angular derivative's autocorrelation of a ring `radius_px` with `power` per harmonic,
+/// normalised to 1 at lag 0, for lags
 /// 0..=ANGLES/2; `None` when the ring's texture is not above its noise.
 ///
 /// The noise floor is read where the pixel grid's finest detail lies (60–90 % of the
 /// pixel Nyquist harmonic πr), where neither texture nor blur leave power, and subtracted;
 /// detail finer than [`CUT_WAVELENGTH_PX`] is tapered off, since differentiating lifts noise.
-fn derivative_autocorrelation(ring: &RingPower, inverse: &dyn Fft<f64>) -> Option<Vec<f64>> {
-    spectrum_derivative_autocorrelation(ring.radius_px, &ring.power, inverse)
-}
-
-/// [`derivative_autocorrelation`] of the moving part alone.
-pub(super) fn moving_derivative_autocorrelation(
-    ring: &RingPower,
-    inverse: &dyn Fft<f64>,
-) -> Option<Vec<f64>> {
-    spectrum_derivative_autocorrelation(ring.radius_px, &ring.moving, inverse)
-}
-
-fn spectrum_derivative_autocorrelation(
+fn derivative_autocorrelation(
     radius_px: f64,
     power: &[f64],
     inverse: &dyn Fft<f64>,
@@ -404,7 +406,11 @@ pub(crate) mod tests {
 
     /// The blur read with the true outline.
     fn measure(spec: &SynthSpec) -> Option<MotionBlur> {
-        motion_blur(&frames(spec), &true_map(spec), spec.radius_px())
+        let map = true_map(spec);
+        motion_blur(
+            &ring_power(&frames(spec), &map, spec.radius_px()),
+            spec.radius_px(),
+        )
     }
 
     fn assert_arc(spec: &SynthSpec) {
@@ -515,9 +521,12 @@ pub(crate) mod tests {
                 frame
             })
             .collect();
-        assert_eq!(motion_blur(&flat, &map, spec.radius_px()), None);
+        let blur = |frames: &[Frame], radius_px| {
+            motion_blur(&ring_power(frames, &map, radius_px), radius_px)
+        };
+        assert_eq!(blur(&flat, spec.radius_px()), None);
         let textured = frames(&spec);
-        assert_eq!(motion_blur(&textured, &map, 12.0), None);
-        assert_eq!(motion_blur(&textured[..2], &map, spec.radius_px()), None);
+        assert_eq!(blur(&textured, 12.0), None);
+        assert_eq!(blur(&textured[..2], spec.radius_px()), None);
     }
 }

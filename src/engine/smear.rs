@@ -30,11 +30,8 @@ use rustfft::num_complex::Complex64;
 use rustfft::{Fft, FftPlanner};
 
 use super::blur::{
-    ANGLES, MIN_RINGS, RingPower, cut_harmonic, moving_derivative_autocorrelation, ring_power,
-    taper,
+    ANGLES, MIN_RINGS, RingPower, cut_harmonic, moving_derivative_autocorrelation, taper,
 };
-use super::image::Frame;
-use super::rectify::PlaneMap;
 use super::stats::quantile;
 
 /// Degrees per sample of the rings.
@@ -48,11 +45,10 @@ const LEVEL: f64 = 0.35;
 /// ring's maximum, which a misread ring could push past the blur.
 const RING_QUANTILE: f64 = 0.75;
 
-/// The least blur (degrees) the edges of the object `map` places show over its rings
-/// (`radius_px` in plane pixels); `None` when the frames cannot tell (see
+/// The least blur (degrees) an object's edges show over its `rings` (see
+/// [`super::blur::ring_power`]); `None` when the frames cannot tell (see
 /// [`super::blur::motion_blur`]).
-pub fn edge_smear_deg(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Option<f64> {
-    let rings = ring_power(frames, map, radius_px);
+pub fn edge_smear_deg(rings: &[RingPower]) -> Option<f64> {
     let inverse = FftPlanner::new().plan_fft_inverse(ANGLES);
     let smears: Vec<(f64, f64)> = rings
         .iter()
@@ -106,11 +102,13 @@ fn peak_width_deg(curve: &[f64]) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::engine::blur::ring_power;
     use crate::engine::blur::tests::{frames, true_map};
     use crate::synth::{BladeWidth, Pattern, SynthSpec};
 
     fn read(spec: &SynthSpec) -> f64 {
-        edge_smear_deg(&frames(spec), &true_map(spec), spec.radius_px()).expect("a reading")
+        let rings = ring_power(&frames(spec), &true_map(spec), spec.radius_px());
+        edge_smear_deg(&rings).expect("a reading")
     }
 
     /// A 3-blade fan (blades 30° wide) at 150 RPM, 30 fps: 30° a frame.

@@ -31,7 +31,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use super::blur::{MotionBlur, motion_blur};
+use super::blur::{MotionBlur, motion_blur, ring_power};
 use super::decode::{self, DecodeRequest, Readout};
 use super::error::EngineError;
 use super::estimate::{CorrelationCache, Hypothesis, solve_angles, window_rate};
@@ -153,11 +153,12 @@ fn object_cues(
     let radius = g.map.plane_radius(&g.outline);
     let frames = timeline.window_frames();
     let chroma_spread = colour::chroma_spread(frames, &g.map, radius, POLAR_RING);
-    let edge_smear_deg = edge_smear_deg(frames, &g.map, radius);
+    let rings = ring_power(frames, &g.map, radius);
+    let edge_smear_deg = edge_smear_deg(&rings);
     tracing::debug!(?edge_smear_deg, "edge smear");
     tracing::debug!(chroma_spread, "object colour");
     let blur = options.exposure_s.and_then(|_| {
-        let blur = motion_blur(frames, &g.map, radius);
+        let blur = motion_blur(&rings, radius);
         tracing::debug!(?blur, "motion blur");
         let arms = polar.map_or(1, |p| p.symmetry_gray);
         blur.filter(|b| {
