@@ -757,10 +757,11 @@ fn a_rolling_shutters_shear_is_undone_before_a_spoked_wheel_is_measured() {
             &MeasureOptions::default(),
         );
         assert!(relative_error(&m, 90.0) < 0.002, "{m:?}");
-        assert!(
-            m.status != Status::Ok || m.diagnostics.symmetry_order == 12,
-            "{m:?}"
-        );
+        // 9°/frame of spokes 30° apart is 0.3 of a fold, which the frames settle (as without
+        // the shear), but the speeds twelve spokes look alike at (21°/frame back, 39° on)
+        // stay listed: over one background the sheared spokes read as 1-fold.
+        assert_truth_among_candidates(&m, 210.0);
+        assert_truth_among_candidates(&m, 390.0);
         // The shear undone: 540°/s over 20 ms is 10.8°, found by a walk in steps of 8.1°
         // and a parabola.
         let turn = m.diagnostics.rolling_shutter_turn_deg.unwrap_or(0.0);

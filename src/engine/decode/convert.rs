@@ -2,11 +2,11 @@
 
 use std::ffi::c_int;
 
-use ffmpeg::software::scaling;
 use ffmpeg::util::format::Pixel;
-use ffmpeg::{color, ffi, frame};
+use ffmpeg::{ffi, frame};
 use ffmpeg_next as ffmpeg;
 
+use super::shrink::{Shrink, pixel_name};
 use super::source::display_size;
 use super::{DecodeRequest, PreviewImage, Readout, no_frame_error};
 use crate::engine::error::EngineError;
@@ -99,7 +99,7 @@ fn readout_direction(rotation: u32) -> (f64, f64) {
     }
 }
 
-/// How decoded pictures become working frames: crop (in coded pixels), scale to RGB24 with
+/// How decoded pictures become working frames: crop (in coded pixels), shrink to RGB24 with
 /// swscale's area filter, turn upright, split into luma and opponent colour.
 pub(super) struct Plan {
     /// Full decoded picture: size and format every frame must keep.
@@ -108,7 +108,7 @@ pub(super) struct Plan {
     /// Crop in coded pixels, its corner aligned to the chroma grid.
     crop: Rect,
     rotation: u32,
-    scaler: scaling::Context,
+    shrink: Shrink,
     rgb: frame::Video,
     pub(super) scale: f64,
     pub(super) origin: (f64, f64),
@@ -155,33 +155,13 @@ impl Plan {
         let scale = (request.max_working_side as f64 / longer).min(1.0);
         let out_w = ((crop.width() as f64 * scale).round() as u32).max(1);
         let out_h = ((crop.height() as f64 * scale).round() as u32).max(1);
-        let mut scaler = scaling::Context::get(
-            format,
-            crop.width(),
-            crop.height(),
-            Pixel::RGB24,
-            out_w,
-            out_h,
-            scaling::Flags::AREA,
-        )
-        .map_err(|error| {
-            EngineError::UnsupportedCodec(format!(
-                "pixel format {} cannot be converted ({error})",
-                pixel_name(format)
-            ))
-        })?;
-        set_colour_details(
-            &mut scaler,
-            format,
-            decoded.color_space(),
-            decoded.color_range(),
-        );
+        let shrink = Shrink::new(decoded, (crop.width(), crop.height()), (out_w, out_h))?;
         Ok(Self {
             source_size: (coded_w, coded_h),
             source_format: format,
             crop,
             rotation,
-            scaler,
+            shrink,
             rgb: frame::Video::empty(),
             scale,
             origin: (f64::from(shown.x0), f64::from(shown.y0)),
@@ -224,7 +204,7 @@ impl Plan {
                 )));
             }
         }
-        self.scaler.run(decoded, &mut self.rgb).map_err(|error| {
+        self.shrink.run(decoded, &mut self.rgb).map_err(|error| {
             EngineError::CorruptVideo(format!("cannot convert a frame ({error})"))
         })?;
         Ok(self.planes(t_s))
@@ -323,73 +303,6 @@ impl Plan {
             height: height as u32,
             rgb,
         }
-    }
-}
-
-fn pixel_name(format: Pixel) -> &'static str {
-    format
-        .descriptor()
-        .map_or("unknown", |descriptor| descriptor.name())
-}
-
-/// Tells swscale the source's YUV matrix and range (phones tag BT.709 or BT.601, limited
-/// range); without it every clip would be read as BT.601.
-fn set_colour_details(
-    scaler: &mut scaling::Context,
-    format: Pixel,
-    space: color::Space,
-    range: color::Range,
-) {
-    let Some(descriptor) = format.descriptor() else {
-        return;
-    };
-    // SAFETY: the descriptor pointer comes from FFmpeg's static pixel-format table.
-    let is_rgb = unsafe { (*descriptor.as_ptr()).flags } & ffi::AV_PIX_FMT_FLAG_RGB as u64 != 0;
-    if is_rgb {
-        return;
-    }
-    let matrix = match space {
-        color::Space::BT709 => ffi::SWS_CS_ITU709,
-        color::Space::FCC => ffi::SWS_CS_FCC,
-        color::Space::SMPTE240M => ffi::SWS_CS_SMPTE240M,
-        color::Space::BT2020NCL | color::Space::BT2020CL => ffi::SWS_CS_BT2020,
-        _ => ffi::SWS_CS_DEFAULT,
-    };
-    let full_range = range == color::Range::JPEG
-        || matches!(
-            format,
-            Pixel::YUVJ420P | Pixel::YUVJ422P | Pixel::YUVJ444P | Pixel::YUVJ440P
-        );
-    // SAFETY: the context is valid; the get call fills plain out-parameters, and the tables
-    // passed back are swscale's own static ones.
-    unsafe {
-        let context = scaler.as_mut_ptr();
-        let (mut inv_table, mut table) = (std::ptr::null_mut(), std::ptr::null_mut());
-        let (mut src_range, mut dst_range) = (0, 0);
-        let (mut brightness, mut contrast, mut saturation) = (0, 0, 0);
-        if ffi::sws_getColorspaceDetails(
-            context,
-            &mut inv_table,
-            &mut src_range,
-            &mut table,
-            &mut dst_range,
-            &mut brightness,
-            &mut contrast,
-            &mut saturation,
-        ) < 0
-        {
-            return;
-        }
-        ffi::sws_setColorspaceDetails(
-            context,
-            ffi::sws_getCoefficients(matrix),
-            c_int::from(full_range),
-            table,
-            dst_range,
-            brightness,
-            contrast,
-            saturation,
-        );
     }
 }
 

@@ -36,6 +36,7 @@
 mod convert;
 mod demux;
 mod pass;
+mod shrink;
 mod source;
 mod timeline;
 
