@@ -750,22 +750,27 @@ fn a_twelve_spoke_wheel_is_settled_by_its_frames() {
 fn a_rolling_shutters_shear_is_undone_before_a_spoked_wheel_is_measured() {
     // A 20 ms readout shears the wheel by 10.8°: each thin spoke moves by its own amount,
     // and the match followed some of them (the answer came out `ok` 2.6 % slow) until the
-    // shear was undone. Over two backgrounds the speed leads to a fifth of a percent.
-    for background_seed in [2, 7] {
+    // shear was undone; over 30 ms, 16.2° (it came out `ok` 1.4 % slow while the shear was
+    // placed only to the walk's 8.1° steps). The speed leads to a fifth of a percent and the
+    // spokes' symmetry is seen once the shear is undone.
+    for (readout_s, background_seed) in [(0.02, 2), (0.02, 7), (0.03, 2)] {
         let m = measure(
-            &twelve_spoke_wheel(0.02, background_seed),
+            &twelve_spoke_wheel(readout_s, background_seed),
             &MeasureOptions::default(),
         );
         assert!(relative_error(&m, 90.0) < 0.002, "{m:?}");
-        // 9°/frame of spokes 30° apart is 0.3 of a fold, which the frames settle (as without
-        // the shear), but the speeds twelve spokes look alike at (21°/frame back, 39° on)
-        // stay listed: over one background the sheared spokes read as 1-fold.
+        assert_eq!(m.diagnostics.symmetry_order, 12, "{m:?}");
+        // 9°/frame of spokes 30° apart is 0.3 of a fold, which the frames settle, with the
+        // speeds twelve spokes look alike at (21°/frame back, 39° on) listed.
         assert_truth_among_candidates(&m, 210.0);
         assert_truth_among_candidates(&m, 390.0);
-        // The shear undone: 540°/s over 20 ms is 10.8°, found by a walk in steps of 8.1°
-        // and a parabola.
+        // The shear undone: 540°/s over the readout, to within a quarter.
+        let expected = 540.0 * readout_s;
         let turn = m.diagnostics.rolling_shutter_turn_deg.unwrap_or(0.0);
-        assert!((7.0..=14.0).contains(&turn), "{turn}° for 10.8°: {m:?}");
+        assert!(
+            (turn - expected).abs() <= 0.3 * expected,
+            "{turn}° for {expected}°: {m:?}"
+        );
     }
 }
 

@@ -36,6 +36,10 @@ const MAX_SEARCH_DEG: f64 = 30.0;
 /// some 10–15 % by chance, while undoing a thin-spoked wheel's shear gains 50–90 %.
 const MIN_GAIN: f64 = 0.2;
 
+/// Halvings of the step [`ShearSearch::polish`] makes from half the probe: to an eighth of
+/// it, about a degree for a shear of 8°.
+const POLISH_HALVINGS: usize = 3;
+
 /// How far (relative) the speed may move when a shear is undone.
 const SAME_SPEED: f64 = 0.05;
 
@@ -113,6 +117,10 @@ impl ShearSearch<'_> {
                 best = trial;
             }
         }
+        let worth_undoing = |t: &Trial| t.score >= self.unsheared_score * (1.0 + MIN_GAIN);
+        if worth_undoing(&best) {
+            best = self.polish(best, probe, reach);
+        }
         tracing::debug!(
             turn_deg = best.turn_deg,
             score = best.score,
@@ -123,7 +131,31 @@ impl ShearSearch<'_> {
             shear: self.shear(best.turn_deg),
             rate_deg_s: self.rate_deg_s,
         };
-        (best.score >= self.unsheared_score * (1.0 + MIN_GAIN)).then_some((found, best.outcome))
+        worth_undoing(&best).then_some((found, best.outcome))
+    }
+
+    /// The shear placed by halving steps about `best`: thin parts make the agreement peak
+    /// sharply (a spoke a degree or two wide matches its look-alikes only within about that),
+    /// which the parabola through samples a probe apart places only roughly (a 12-spoke
+    /// wheel's 10.8° read as the 8.1° probe, and its 12-fold look-alikes were lost).
+    fn polish(&self, mut best: Trial, probe: f64, reach: f64) -> Trial {
+        let mut step = probe.abs() / 2.0;
+        for _ in 0..POLISH_HALVINGS {
+            let tries = [best.turn_deg + step, best.turn_deg - step];
+            // Within the searched range, in the sense the object turns.
+            for u in tries
+                .into_iter()
+                .filter(|u| u * probe > 0.0 && u.abs() <= reach)
+            {
+                let trial = self.trial(u);
+                if trial.score > best.score {
+                    best = trial;
+                    break;
+                }
+            }
+            step /= 2.0;
+        }
+        best
     }
 
     fn shear(&self, turn_deg: f64) -> RowShear {
