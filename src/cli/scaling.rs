@@ -3,7 +3,8 @@
 //!
 //! Each clip is synthesised once into a cache folder and reused after. Each measurement runs
 //! as a child `spinrate estimate CLIP --json`, so the peak resident memory read from `wait4`
-//! is the measurement's alone, not this process's (which synthesised and decoded clips too).
+//! is the measurement's alone, not this process's (which synthesised and decoded clips too,
+//! and hands the memory back before each child starts: see [`run_estimate_child`]).
 //!
 //! The time bar compares the `estimate` child's wall time with the ffmpeg CLI's decode of the
 //! same clip (`ffmpeg -threads 2 -i CLIP -f null -`), the issue's own "bare decode": both are
@@ -202,6 +203,11 @@ struct ChildRun {
 }
 
 fn run_estimate_child(exe: &Path, clip: &Path) -> Result<ChildRun, String> {
+    // A child's ru_maxrss starts from this process's resident memory when it is spawned (exec
+    // records the peak of the address space it replaces), so memory this process freed but
+    // kept (a clip synthesised or decoded here) would read as the child's: hand it back first.
+    // SAFETY: malloc_trim only returns free heap pages to the system.
+    unsafe { libc::malloc_trim(0) };
     let started = Instant::now();
     let mut child = Command::new(exe)
         .arg("estimate")
