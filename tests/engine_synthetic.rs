@@ -42,6 +42,11 @@ fn assert_truth_among_candidates(m: &Measurement, truth: f64) {
     );
 }
 
+/// Where the candidate at `rpm` (to within 1 RPM) stands among the candidates, best first.
+fn rank(m: &Measurement, rpm: f64) -> Option<usize> {
+    m.candidates.iter().position(|c| (c.rpm - rpm).abs() < 1.0)
+}
+
 fn texture(seed: u64) -> Pattern {
     Pattern::RandomTexture { seed }
 }
@@ -582,14 +587,12 @@ fn assert_motion_blur_rules_out_300(spec: &SynthSpec) {
         relative_error(&timed, 900.0) < 0.002,
         "900 RPM leads: {timed:?}"
     );
-    let rank = |rpm: f64| {
-        timed
-            .candidates
-            .iter()
-            .position(|c| (c.rpm - rpm).abs() < 1.0)
-    };
-    assert_eq!(rank(1500.0), Some(1), "{:?}", timed.candidates);
-    assert!(rank(300.0) > rank(1500.0), "{:?}", timed.candidates);
+    assert_eq!(rank(&timed, 1500.0), Some(1), "{:?}", timed.candidates);
+    assert!(
+        rank(&timed, 300.0) > rank(&timed, 1500.0),
+        "{:?}",
+        timed.candidates
+    );
 }
 
 #[test]
@@ -617,10 +620,9 @@ fn a_blur_past_half_the_blade_pitch_is_read_as_its_mirror_and_leaves_the_answer_
         },
     );
     assert_eq!(m.status, Status::Ambiguous, "{m:?}");
-    let rank = |rpm: f64| m.candidates.iter().position(|c| (c.rpm - rpm).abs() < 1.0);
-    assert!(matches!(rank(900.0), Some(0 | 1)), "{:?}", m.candidates);
-    assert!(matches!(rank(540.0), Some(0 | 1)), "{:?}", m.candidates);
-    assert!(rank(180.0) > rank(900.0), "{:?}", m.candidates);
+    assert!(matches!(rank(&m, 900.0), Some(0 | 1)), "{:?}", m.candidates);
+    assert!(matches!(rank(&m, 540.0), Some(0 | 1)), "{:?}", m.candidates);
+    assert!(rank(&m, 180.0) > rank(&m, 900.0), "{:?}", m.candidates);
 }
 
 #[test]
@@ -637,8 +639,7 @@ fn a_blurred_fan_the_frame_rate_all_but_freezes_is_not_taken_for_a_slow_one() {
     assert_eq!(m.status, Status::Ambiguous, "{m:?}");
     assert!(m.flags.contains(&Flag::Aliased), "{m:?}");
     assert_truth_among_candidates(&m, 740.0);
-    let rank = |rpm: f64| m.candidates.iter().position(|c| (c.rpm - rpm).abs() < 1.0);
-    assert!(rank(20.0) > rank(740.0), "{:?}", m.candidates);
+    assert!(rank(&m, 20.0) > rank(&m, 740.0), "{:?}", m.candidates);
     // The same fan turning 20 RPM, the shutter open the whole frame: its own 2° smear does
     // not rule it out.
     let slow = SynthSpec {
@@ -728,8 +729,7 @@ fn the_rolling_shutter_rules_out_a_fans_slow_backward_alias() {
     assert!(m.flags.contains(&Flag::Aliased), "{m:?}");
     assert!(relative_error(&m, 900.0) < 0.002, "900 RPM leads: {m:?}");
     // The backward speeds stay listed, after those the shear allows.
-    let rank = |rpm: f64| m.candidates.iter().position(|c| (c.rpm - rpm).abs() < 1.0);
-    assert!(rank(180.0) > rank(1620.0), "{:?}", m.candidates);
+    assert!(rank(&m, 180.0) > rank(&m, 1620.0), "{:?}", m.candidates);
 }
 
 #[test]

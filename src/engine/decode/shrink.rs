@@ -72,10 +72,7 @@ impl Shrink {
         Ok(Self::ViaYuv {
             shrink,
             small: frame::Video::empty(),
-            to_rgb: YuvToRgb {
-                shared_chroma,
-                ..YuvToRgb::new(yuv_matrix(decoded.color_space()), full_range)
-            },
+            to_rgb: YuvToRgb::new(yuv_matrix(decoded.color_space()), full_range, shared_chroma),
         })
     }
 
@@ -120,7 +117,7 @@ pub(super) struct YuvToRgb {
 impl YuvToRgb {
     /// swscale's coefficients for `matrix` (`SWS_CS_*`): given for limited-range chroma, and
     /// scaled by 224/255 for full range, as swscale does.
-    fn new(matrix: c_int, full_range: bool) -> Self {
+    fn new(matrix: c_int, full_range: bool, shared_chroma: bool) -> Self {
         // SAFETY: sws_getCoefficients points into swscale's static table of four ints.
         let table = unsafe { std::slice::from_raw_parts(ffi::sws_getCoefficients(matrix), 4) };
         let coefficient = |i: usize| table[i] as f32 / 65536.0;
@@ -130,7 +127,7 @@ impl YuvToRgb {
             (255.0 / 219.0, 16.0, 1.0)
         };
         Self {
-            shared_chroma: false,
+            shared_chroma,
             luma_gain,
             luma_offset,
             cr_to_r: chroma_gain * coefficient(0),
