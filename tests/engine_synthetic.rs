@@ -747,6 +747,43 @@ fn a_twelve_spoke_wheel_is_settled_by_its_frames() {
 }
 
 #[test]
+fn a_shear_beyond_the_frames_speed_shows_a_fan_turns_faster_than_they_show() {
+    // A 4-blade fan at 400 RPM, 30 fps: 80°/frame, which the frames show as 10°/frame
+    // backwards (50 RPM); read out over 15 ms its rows show it turned 36° the true way. A
+    // 3-blade fan at 620 RPM: 4°/frame forwards, 37° over a 10 ms readout, far more than 20
+    // RPM turns in any phone's readout. At 640×480 the first came out `ok` at 50 RPM and the
+    // second listed 620 RPM fourth.
+    let cases = [(4, 400.0, 50.0, 0.015), (3, 620.0, 20.0, 0.010)];
+    for (blades, rpm, apparent, readout_s) in cases {
+        let spec = SynthSpec {
+            readout_s,
+            ..rotor(fan(blades, BladeWidth::Normal, false, false), rpm, 30.0, 45)
+        };
+        let m = measure(&spec, &MeasureOptions::default());
+        assert_eq!(m.status, Status::Ambiguous, "{blades} blades: {m:?}");
+        assert!(m.flags.contains(&Flag::Aliased), "{m:?}");
+        assert!(relative_error(&m, rpm) < 0.002, "{rpm} RPM leads: {m:?}");
+        assert!(rank(&m, apparent) > Some(0), "{:?}", m.candidates);
+        let turn = m
+            .diagnostics
+            .rolling_shutter_turn_deg
+            .expect("a shear undone");
+        let truth = rpm * 6.0 * readout_s;
+        // Where the frames agree best lies well within the cue's three errors (45 %).
+        assert!((turn - truth).abs() < 0.3 * truth, "{turn}° for {truth}°");
+        let notes = &m.diagnostics.notes;
+        assert!(
+            notes.iter().any(|n| n.contains("rolling shutter")),
+            "{notes:?}"
+        );
+    }
+    // With a global shutter the same fans are settled by their frames: no shear is found.
+    let spec = rotor(fan(4, BladeWidth::Normal, false, false), 50.0, 30.0, 45);
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.diagnostics.rolling_shutter_turn_deg, None, "{m:?}");
+}
+
+#[test]
 fn a_rolling_shutters_shear_is_undone_before_a_spoked_wheel_is_measured() {
     // A 20 ms readout shears the wheel by 10.8°: each thin spoke moves by its own amount,
     // and the match followed some of them (the answer came out `ok` 2.6 % slow) until the

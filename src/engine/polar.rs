@@ -47,17 +47,25 @@ impl RowShear {
     fn image_of(&self, map: &PlaneMap, axis: (f64, f64), radius: f64, angle: f64) -> (f64, f64) {
         let turn = self.turn_deg.to_radians();
         let mut at = map.to_image(radius * angle.cos(), radius * angle.sin());
-        for _ in 0..SHEAR_STEPS {
+        for _ in 0..MAX_SHEAR_STEPS {
             let turned = angle + turn * self.readout.fraction(axis, at);
-            at = map.to_image(radius * turned.cos(), radius * turned.sin());
+            let next = map.to_image(radius * turned.cos(), radius * turned.sin());
+            let moved = (next.0 - at.0).hypot(next.1 - at.1);
+            at = next;
+            if moved < SHEAR_SETTLED_PX {
+                break;
+            }
         }
         at
     }
 }
 
-/// Fixed-point steps for [`RowShear::image_of`]: each shrinks the error by the shear's turn
-/// across the object (a fraction of a radian for any phone's readout at filmable speeds).
-const SHEAR_STEPS: usize = 3;
+/// Fixed-point steps for [`RowShear::image_of`], until a step moves the point less than
+/// [`SHEAR_SETTLED_PX`]: each shrinks the error by the shear's turn across the object's
+/// share of the readout, a tenth for a 12° shear but half for a fan's 75° one (three steps
+/// then left it 5° off, and its blades no longer looked alike).
+const MAX_SHEAR_STEPS: usize = 24;
+const SHEAR_SETTLED_PX: f64 = 1e-3;
 
 /// Relative weight of the two colour channels against luma: coloured markers on an
 /// otherwise symmetric object are what tell its arms apart.

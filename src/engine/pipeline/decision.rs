@@ -74,6 +74,9 @@ pub(super) struct Cues<'a> {
     /// The least arc the object's edges are smeared over within a frame, degrees (see
     /// [`crate::engine::smear`]): no speed turning less per frame made the picture.
     pub edge_smear_deg: Option<f64>,
+    /// The rolling shutter's shear found beyond the frames' own speed (the frames agree far
+    /// better with it undone): evidence of the true turn, read before `read_shear`.
+    pub far_shear: Option<Shear>,
     /// The rolling shutter's shear, when clear, read against a hypothesis's turn for an
     /// object that looks the same every so many degrees (read only where it could matter).
     pub read_shear: &'a dyn Fn(&Hypothesis, f64) -> Option<Shear>,
@@ -161,7 +164,10 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
         .max(cues.options.expected_rpm.map_or(0.0, |r| r.hi));
     let step = apparent_step(chosen.model.omega, dt, fold_deg);
     let shear = shear_could_matter(step, fold_deg)
-        .then(|| (cues.read_shear)(chosen, fold_deg))
+        .then(|| {
+            cues.far_shear
+                .or_else(|| (cues.read_shear)(chosen, fold_deg))
+        })
         .flatten();
     let mut rungs = rungs(chosen, &rivals, fold_deg, max_rpm, shear, cues);
     // A blur no speed could have left under the reported exposure is not motion blur, and a

@@ -13,6 +13,7 @@ use crate::engine::locate::SweptRegion;
 use crate::engine::polar::{PolarCorrelator, PolarSpectra, RowShear};
 use crate::engine::rectify::PlaneMap;
 use crate::engine::refine::{geometry_by_agreement, refine_axis};
+use crate::engine::shutter::Shear;
 use crate::engine::types::{EllipseParams, MeasureOptions};
 
 /// The winning geometry with its whole-clip polar spectra (measuring detail).
@@ -25,6 +26,26 @@ pub(super) struct ChosenGeometry {
     pub spectra: Vec<PolarSpectra>,
     /// The rolling shutter's shear the spectra undo, when one was found.
     pub shear: Option<RowShear>,
+    /// That shear as evidence of the true turn, when it was found beyond the frames' own
+    /// speed (see [`ShearSearch::run_far`]).
+    pub shear_cue: Option<Shear>,
+}
+
+/// A shear beyond the frames' own speed counts when the frames agree at least this well with
+/// it undone (0.81–0.92 on synthetic fans read out over 10–30 ms; a tissue pack filmed by
+/// a phone, poorly followed at 0.43, agreed 0.46 with a chance shear the wrong way round)…
+const MIN_FAR_AGREEMENT: f64 = 0.6;
+/// …and this much better (relative) than with any geometry judged without it.
+const MIN_FAR_EDGE: f64 = 0.05;
+
+/// A shear found beyond the frames' own speed, on the geometry it was found on.
+struct FarShear {
+    found: FoundShear,
+    score: f64,
+    outcome: PolarOutcome,
+    outline: EllipseParams,
+    axis: (f64, f64),
+    map: PlaneMap,
 }
 
 /// One geometry's polar pass.
@@ -125,11 +146,10 @@ impl<'a> Judge<'a> {
         }
     }
 
-    /// The rolling shutter's shear on the best geometry so far, when the frames agree clearly
-    /// better with it undone, with the polar pass judged so.
-    fn search_shear(&self, readout: Option<Readout>) -> Option<(FoundShear, PolarOutcome)> {
+    /// The rolling shutter's shear search on the best geometry so far.
+    fn shear_search(&self, readout: Option<Readout>) -> Option<ShearSearch<'a>> {
         let best = self.best.as_ref()?;
-        ShearSearch {
+        Some(ShearSearch {
             timeline: self.timeline,
             options: self.options,
             map: best.map,
@@ -137,26 +157,62 @@ impl<'a> Judge<'a> {
             readout: readout?,
             unsheared_score: best.score,
             rate_deg_s: best.rough_rate()?,
-        }
-        .run()
+        })
     }
 
-    /// When a shear is found on the best geometry: that geometry with it undone, and the
-    /// axis searched by agreement from it (a shear pulls the axis to where sheared frames
-    /// agree best).
+    /// When a shear is found on the best geometry (the frames agree clearly better with it
+    /// undone): that geometry with it undone, and the axis searched by agreement from it (a
+    /// shear pulls the axis to where sheared frames agree best).
     fn sheared_branch(&self, readout: Option<Readout>) -> Option<(Judge<'a>, FoundShear)> {
-        let (found, outcome) = self.search_shear(readout)?;
-        let mut branch = Judge::new(self.timeline, self.options, Some(found.shear));
-        if let Some(best) = &self.best {
-            branch.keep_if_better(GeometryAttempt::new(
-                best.outline,
-                best.axis,
-                best.map,
-                outcome,
-            ));
+        let (found, outcome) = self.shear_search(readout)?.run()?;
+        let best = self.best.as_ref()?;
+        Some(self.branch(found, outcome, best.outline, best.axis, best.map))
+    }
+
+    /// A shear beyond the frames' own speed on the best geometry so far (before the axis
+    /// searches, which it pulls: a 4-blade fan at 400 RPM read over 15 ms pulled the axis by
+    /// 11 % of its radius, and from there the shear no longer showed).
+    fn far_shear(&self, readout: Option<Readout>) -> Option<FarShear> {
+        let (found, score, outcome) = self.shear_search(readout)?.run_far()?;
+        let best = self.best.as_ref()?;
+        Some(FarShear {
+            found,
+            score,
+            outcome,
+            outline: best.outline,
+            axis: best.axis,
+            map: best.map,
+        })
+    }
+
+    /// A far shear's branch, when the frames agree well with it undone, and better than with
+    /// any geometry judged without it: a warp also makes up for part of a wrong geometry,
+    /// which the axis searches then find (a real card's first outline agreed 40 % better
+    /// sheared), and on a poorly followed clip it gains by chance.
+    fn far_branch(&self, far: Option<FarShear>) -> Option<(Judge<'a>, FoundShear)> {
+        let far = far?;
+        let unsheared = self.best.as_ref()?.score;
+        tracing::debug!(far = far.score, unsheared, "shear beyond the frames' speed");
+        if far.score < MIN_FAR_AGREEMENT || far.score <= unsheared * (1.0 + MIN_FAR_EDGE) {
+            return None;
         }
+        Some(self.branch(far.found, far.outcome, far.outline, far.axis, far.map))
+    }
+
+    /// The geometry a shear was found on, with it undone, and the axis searched by agreement
+    /// from there.
+    fn branch(
+        &self,
+        found: FoundShear,
+        outcome: PolarOutcome,
+        outline: EllipseParams,
+        axis: (f64, f64),
+        map: PlaneMap,
+    ) -> (Judge<'a>, FoundShear) {
+        let mut branch = Judge::new(self.timeline, self.options, Some(found.shear));
+        branch.keep_if_better(GeometryAttempt::new(outline, axis, map, outcome));
         branch.try_agreement();
-        Some((branch, found))
+        (branch, found)
     }
 
     /// Under perspective the axis does not image at the outline's centre: search it (and
@@ -252,15 +308,26 @@ pub(super) fn choose_geometry(
     // searched axis shows it) is followed in a branch of its own.
     let early_geometry = judge.best.as_ref().map(|b| (b.outline, b.axis));
     let mut sheared = judge.sheared_branch(readout);
+    let far = if sheared.is_none() {
+        judge.far_shear(readout)
+    } else {
+        None
+    };
     judge.try_axis_searches();
     // Searched again only where the axis search moved the geometry.
     if sheared.is_none() && judge.best.as_ref().map(|b| (b.outline, b.axis)) != early_geometry {
         sheared = judge.sheared_branch(readout);
     }
+    let mut shear_cue = None;
+    if sheared.is_none() {
+        sheared = judge.far_branch(far);
+        shear_cue = sheared.as_ref().map(|(_, found)| found.cue());
+    }
     let polar_ms = judge.polar_ms + sheared.as_ref().map_or(0.0, |(b, _)| b.polar_ms);
     timings.insert("rectify", ms(stage) - polar_ms);
     timings.insert("angle", polar_ms);
     let (best, shear) = unsheared_or_sheared(judge.best?, sheared);
+    let shear_cue = shear_cue.filter(|_| shear.is_some());
     let started = Instant::now();
     let (correlator, spectra) = polar_spectra(
         best.map,
@@ -277,5 +344,6 @@ pub(super) fn choose_geometry(
         correlator,
         spectra,
         shear,
+        shear_cue,
     })
 }

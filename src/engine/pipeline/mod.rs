@@ -368,6 +368,7 @@ impl Engine {
                 frame_interval: timeline.frame_interval,
                 blur_arc_deg: cues.blur.map(|b| b.arc_deg),
                 edge_smear_deg: cues.edge_smear_deg,
+                far_shear: geometry.as_ref().and_then(|g| g.shear_cue),
                 read_shear: &read_shear,
                 coloured: cues.coloured,
                 low_texture: flags::low_texture(swept.as_ref(), Some(p.follow_score())),

@@ -17,6 +17,7 @@ use super::timeline::Timeline;
 use crate::engine::decode::Readout;
 use crate::engine::polar::RowShear;
 use crate::engine::rectify::PlaneMap;
+use crate::engine::shutter::Shear;
 use crate::engine::stats::parabolic_peak_offset;
 use crate::engine::types::MeasureOptions;
 
@@ -36,19 +37,52 @@ const MAX_SEARCH_DEG: f64 = 30.0;
 /// some 10–15 % by chance, while undoing a thin-spoked wheel's shear gains 50–90 %.
 const MIN_GAIN: f64 = 0.2;
 
+/// The step (degrees over a readout) of [`ShearSearch::run_far`]'s walk, and how far it
+/// goes: a fan at 1500 RPM read out over 13 ms. A walk from no shear does reach that far
+/// where the shear is real: undoing part of it already makes the frames agree better.
+const FAR_STEP_DEG: f64 = 12.0;
+const MAX_FAR_DEG: f64 = 120.0;
+/// A shear beyond the frames' own speed is undone only when the frames agree this much better
+/// with it: it is the decision's evidence that the object turns faster than they show (a
+/// fan at 400 RPM, 30 fps, 15 ms readout gains 110 %, one at 620 RPM and 10 ms 30 %).
+const MIN_FAR_GAIN: f64 = 0.25;
+
 /// Halvings of the step [`ShearSearch::polish`] makes from half the probe: to an eighth of
 /// it, about a degree for a shear of 8°.
 const POLISH_HALVINGS: usize = 3;
 
-/// How far (relative) the speed may move when a shear is undone.
+/// How far (relative) the speed may move when a shear is undone: within the frames' own
+/// speed, and beyond it (a heavy shear makes the frames' apparent speed itself a few per
+/// cent off: a fan at 400 RPM read over 30 ms showed 46 RPM for 50 until the shear was
+/// undone).
 const SAME_SPEED: f64 = 0.05;
+const FAR_SAME_SPEED: f64 = 0.15;
+
+/// What a walk needs of a shear: how much better the frames must agree with it, and how far
+/// the speed may move.
+#[derive(Debug, Clone, Copy)]
+struct Terms {
+    min_gain: f64,
+    same_speed: f64,
+}
+
+const OWN_TERMS: Terms = Terms {
+    min_gain: MIN_GAIN,
+    same_speed: SAME_SPEED,
+};
+const FAR_TERMS: Terms = Terms {
+    min_gain: MIN_FAR_GAIN,
+    same_speed: FAR_SAME_SPEED,
+};
 
 /// A shear worth undoing.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct FoundShear {
     pub shear: RowShear,
-    /// The speed (deg/s) it was found at.
+    /// The speed (deg/s) it was found at, and how far (relative) a speed may lie from it
+    /// to be that speed.
     rate_deg_s: f64,
+    same_speed: f64,
 }
 
 impl FoundShear {
@@ -56,12 +90,27 @@ impl FoundShear {
     /// refines the speed, it does not choose it (on a poorly followed clip a warp, or a
     /// geometry judged through it, that happens to favour another hypothesis is no shear).
     pub(super) fn keeps_speed(&self, rate_deg_s: f64) -> bool {
-        same_speed(rate_deg_s, self.rate_deg_s)
+        same_speed(rate_deg_s, self.rate_deg_s, self.same_speed)
     }
 }
 
-fn same_speed(rate_deg_s: f64, reference_deg_s: f64) -> bool {
-    (rate_deg_s - reference_deg_s).abs() <= SAME_SPEED * reference_deg_s.abs()
+impl FoundShear {
+    /// The shear as the decision's evidence of the object's true turn, with an error whose
+    /// three times cover where the frames agree best against the true shear (3–7 % over on
+    /// synthetic fans read out over 10–30 ms at 640×480, 19–27 % over at 320×320).
+    pub(super) fn cue(&self) -> Shear {
+        Shear {
+            readout_turn_deg: self.shear.turn_deg,
+            error_deg: CUE_ERROR * self.shear.turn_deg.abs(),
+        }
+    }
+}
+
+/// Relative standard error of a shear found by agreement, as a cue.
+const CUE_ERROR: f64 = 0.15;
+
+fn same_speed(rate_deg_s: f64, reference_deg_s: f64, tolerance: f64) -> bool {
+    (rate_deg_s - reference_deg_s).abs() <= tolerance * reference_deg_s.abs()
 }
 
 /// What the search judges agreement on: the chosen geometry over the window's frames.
@@ -95,16 +144,40 @@ impl ShearSearch<'_> {
         }
         // The shear turns the way the object does: the frames' own sense is searched (an
         // object that turns against its apparent motion, past the sampling limit, is left to
-        // the decision's shutter cue).
+        // [`Self::run_far`]).
         let probe = (self.rate_deg_s * PROBE_READOUT_S).clamp(-reach, reach);
-        let mut best = self.trial(probe);
+        let best = self.walk(probe, reach, OWN_TERMS)?;
+        let (found, best) = self.settle(best, probe, reach, OWN_TERMS)?;
+        Some((found, best.outcome))
+    }
+
+    /// The shear of an object turning faster than its frames show, either way round (past
+    /// its sampling limit a fan's slow apparent turn may run against its true one): walked in
+    /// fixed steps both ways, up to the turn of a fast object over a long readout, with its
+    /// score. Only a shear the frames agree with far better counts (see [`MIN_FAR_GAIN`]).
+    pub(super) fn run_far(&self) -> Option<(FoundShear, f64, PolarOutcome)> {
+        if self.unsheared_score.is_nan() || self.unsheared_score <= 0.0 {
+            return None;
+        }
+        let (probe, best) = [FAR_STEP_DEG, -FAR_STEP_DEG]
+            .into_iter()
+            .filter_map(|probe| Some((probe, self.walk(probe, MAX_FAR_DEG, FAR_TERMS)?)))
+            .max_by(|a, b| a.1.score.total_cmp(&b.1.score))?;
+        let (found, best) = self.settle(best, probe, MAX_FAR_DEG, FAR_TERMS)?;
+        Some((found, best.score, best.outcome))
+    }
+
+    /// The best shear walking from none in steps of `probe` while the agreement grows (up to
+    /// `reach`), placed by a parabola through its neighbours; `None` when the first step
+    /// already agrees less than no shear.
+    fn walk(&self, probe: f64, reach: f64, terms: Terms) -> Option<Trial> {
+        let mut best = self.trial(probe, terms);
         if best.score <= self.unsheared_score {
             return None;
         }
         let mut samples = vec![(0.0, self.unsheared_score), (best.turn_deg, best.score)];
-        // Walk on in steps of the probe while the agreement grows.
         while best.turn_deg.abs() + probe.abs() <= reach + 1e-9 {
-            let trial = self.trial(best.turn_deg + probe);
+            let trial = self.trial(best.turn_deg + probe, terms);
             samples.push((trial.turn_deg, trial.score));
             if trial.score <= best.score {
                 break;
@@ -112,15 +185,28 @@ impl ShearSearch<'_> {
             best = trial;
         }
         if let Some(u) = parabola_vertex(&samples, best.turn_deg, probe) {
-            let trial = self.trial(u);
+            let trial = self.trial(u, terms);
             if trial.score > best.score {
                 best = trial;
             }
         }
-        let worth_undoing = |t: &Trial| t.score >= self.unsheared_score * (1.0 + MIN_GAIN);
-        if worth_undoing(&best) {
-            best = self.polish(best, probe, reach);
-        }
+        Some(best)
+    }
+
+    /// The walk's best, polished, when the frames agree clearly better with it.
+    fn settle(
+        &self,
+        best: Trial,
+        probe: f64,
+        reach: f64,
+        terms: Terms,
+    ) -> Option<(FoundShear, Trial)> {
+        let worth_undoing = |t: &Trial| t.score >= self.unsheared_score * (1.0 + terms.min_gain);
+        let best = if worth_undoing(&best) {
+            self.polish(best, probe, reach, terms)
+        } else {
+            best
+        };
         tracing::debug!(
             turn_deg = best.turn_deg,
             score = best.score,
@@ -130,15 +216,16 @@ impl ShearSearch<'_> {
         let found = FoundShear {
             shear: self.shear(best.turn_deg),
             rate_deg_s: self.rate_deg_s,
+            same_speed: terms.same_speed,
         };
-        worth_undoing(&best).then_some((found, best.outcome))
+        worth_undoing(&best).then_some((found, best))
     }
 
     /// The shear placed by halving steps about `best`: thin parts make the agreement peak
     /// sharply (a spoke a degree or two wide matches its look-alikes only within about that),
     /// which the parabola through samples a probe apart places only roughly (a 12-spoke
     /// wheel's 10.8° read as the 8.1° probe, and its 12-fold look-alikes were lost).
-    fn polish(&self, mut best: Trial, probe: f64, reach: f64) -> Trial {
+    fn polish(&self, mut best: Trial, probe: f64, reach: f64, terms: Terms) -> Trial {
         let mut step = probe.abs() / 2.0;
         for _ in 0..POLISH_HALVINGS {
             let tries = [best.turn_deg + step, best.turn_deg - step];
@@ -147,7 +234,7 @@ impl ShearSearch<'_> {
                 .into_iter()
                 .filter(|u| u * probe > 0.0 && u.abs() <= reach)
             {
-                let trial = self.trial(u);
+                let trial = self.trial(u, terms);
                 if trial.score > best.score {
                     best = trial;
                     break;
@@ -166,14 +253,14 @@ impl ShearSearch<'_> {
     }
 
     /// The window's frames judged with shear `turn_deg` undone.
-    fn trial(&self, turn_deg: f64) -> Trial {
+    fn trial(&self, turn_deg: f64, terms: Terms) -> Trial {
         let shear = Some(self.shear(turn_deg));
         let (outcome, _) =
             judge_on_window(self.timeline, self.map, self.radius_px, shear, self.options);
         let score = outcome
             .hypotheses
             .first()
-            .filter(|h| same_speed(h.model.omega, self.rate_deg_s))
+            .filter(|h| same_speed(h.model.omega, self.rate_deg_s, terms.same_speed))
             .map_or(0.0, |h| h.score);
         Trial {
             turn_deg,
