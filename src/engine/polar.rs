@@ -62,8 +62,8 @@ impl RowShear {
 
 /// Fixed-point steps for [`RowShear::image_of`], until a step moves the point less than
 /// [`SHEAR_SETTLED_PX`]: each shrinks the error by the shear's turn across the object's
-/// share of the readout, a tenth for a 12° shear but half for a fan's 75° one (three steps
-/// then left it 5° off, and its blades no longer looked alike).
+/// share of the readout, a tenth for a 12° shear but half for a fan's 75° one (which three
+/// steps left about 5° off).
 const MAX_SHEAR_STEPS: usize = 24;
 const SHEAR_SETTLED_PX: f64 = 1e-3;
 

@@ -38,14 +38,11 @@ const MIN_FAR_AGREEMENT: f64 = 0.6;
 /// …and this much better (relative) than with any geometry judged without it.
 const MIN_FAR_EDGE: f64 = 0.05;
 
-/// A shear found beyond the frames' own speed, on the geometry it was found on.
+/// A shear found beyond the frames' own speed, with the geometry it was found on judged
+/// with it undone.
 struct FarShear {
     found: FoundShear,
-    score: f64,
-    outcome: PolarOutcome,
-    outline: EllipseParams,
-    axis: (f64, f64),
-    map: PlaneMap,
+    attempt: GeometryAttempt,
 }
 
 /// One geometry's polar pass.
@@ -165,24 +162,27 @@ impl<'a> Judge<'a> {
     /// shear pulls the axis to where sheared frames agree best).
     fn sheared_branch(&self, readout: Option<Readout>) -> Option<(Judge<'a>, FoundShear)> {
         let (found, outcome) = self.shear_search(readout)?.run()?;
+        Some(self.branch(found, self.best_undone(outcome)?))
+    }
+
+    /// The best geometry so far, judged as `outcome` with a shear undone.
+    fn best_undone(&self, outcome: PolarOutcome) -> Option<GeometryAttempt> {
         let best = self.best.as_ref()?;
-        Some(self.branch(found, outcome, best.outline, best.axis, best.map))
+        Some(GeometryAttempt::new(
+            best.outline,
+            best.axis,
+            best.map,
+            outcome,
+        ))
     }
 
     /// A shear beyond the frames' own speed on the best geometry so far (before the axis
     /// searches, which it pulls: a 4-blade fan at 400 RPM read over 15 ms pulled the axis by
     /// 11 % of its radius, and from there the shear no longer showed).
     fn far_shear(&self, readout: Option<Readout>) -> Option<FarShear> {
-        let (found, score, outcome) = self.shear_search(readout)?.run_far()?;
-        let best = self.best.as_ref()?;
-        Some(FarShear {
-            found,
-            score,
-            outcome,
-            outline: best.outline,
-            axis: best.axis,
-            map: best.map,
-        })
+        let (found, outcome) = self.shear_search(readout)?.run_far()?;
+        let attempt = self.best_undone(outcome)?;
+        Some(FarShear { found, attempt })
     }
 
     /// A far shear's branch, when the frames agree well with it undone, and better than with
@@ -190,27 +190,21 @@ impl<'a> Judge<'a> {
     /// which the axis searches then find (a real card's first outline agreed 40 % better
     /// sheared), and on a poorly followed clip it gains by chance.
     fn far_branch(&self, far: Option<FarShear>) -> Option<(Judge<'a>, FoundShear)> {
-        let far = far?;
+        let FarShear { found, attempt } = far?;
         let unsheared = self.best.as_ref()?.score;
-        tracing::debug!(far = far.score, unsheared, "shear beyond the frames' speed");
-        if far.score < MIN_FAR_AGREEMENT || far.score <= unsheared * (1.0 + MIN_FAR_EDGE) {
+        let far = attempt.score;
+        tracing::debug!(far, unsheared, "shear beyond the frames' speed");
+        if far < MIN_FAR_AGREEMENT || far <= unsheared * (1.0 + MIN_FAR_EDGE) {
             return None;
         }
-        Some(self.branch(far.found, far.outcome, far.outline, far.axis, far.map))
+        Some(self.branch(found, attempt))
     }
 
-    /// The geometry a shear was found on, with it undone, and the axis searched by agreement
-    /// from there.
-    fn branch(
-        &self,
-        found: FoundShear,
-        outcome: PolarOutcome,
-        outline: EllipseParams,
-        axis: (f64, f64),
-        map: PlaneMap,
-    ) -> (Judge<'a>, FoundShear) {
+    /// The geometry a shear was found on (`attempt`, judged with it undone), and the axis
+    /// searched by agreement from there.
+    fn branch(&self, found: FoundShear, attempt: GeometryAttempt) -> (Judge<'a>, FoundShear) {
         let mut branch = Judge::new(self.timeline, self.options, Some(found.shear));
-        branch.keep_if_better(GeometryAttempt::new(outline, axis, map, outcome));
+        branch.keep_if_better(attempt);
         branch.try_agreement();
         (branch, found)
     }

@@ -47,6 +47,9 @@ const MAX_FAR_DEG: f64 = 120.0;
 /// fan at 400 RPM, 30 fps, 15 ms readout gains 110 %, one at 620 RPM and 10 ms 30 %).
 const MIN_FAR_GAIN: f64 = 0.25;
 
+/// Relative standard error of a shear found by agreement, as the decision's cue.
+const CUE_ERROR: f64 = 0.15;
+
 /// Halvings of the step [`ShearSearch::polish`] makes from half the probe: to an eighth of
 /// it, about a degree for a shear of 8°.
 const POLISH_HALVINGS: usize = 3;
@@ -92,9 +95,7 @@ impl FoundShear {
     pub(super) fn keeps_speed(&self, rate_deg_s: f64) -> bool {
         same_speed(rate_deg_s, self.rate_deg_s, self.same_speed)
     }
-}
 
-impl FoundShear {
     /// The shear as the decision's evidence of the object's true turn, with an error whose
     /// three times cover where the frames agree best against the true shear (3–7 % over on
     /// synthetic fans read out over 10–30 ms at 640×480, 19–27 % over at 320×320).
@@ -105,9 +106,6 @@ impl FoundShear {
         }
     }
 }
-
-/// Relative standard error of a shear found by agreement, as a cue.
-const CUE_ERROR: f64 = 0.15;
 
 fn same_speed(rate_deg_s: f64, reference_deg_s: f64, tolerance: f64) -> bool {
     (rate_deg_s - reference_deg_s).abs() <= tolerance * reference_deg_s.abs()
@@ -153,9 +151,9 @@ impl ShearSearch<'_> {
 
     /// The shear of an object turning faster than its frames show, either way round (past
     /// its sampling limit a fan's slow apparent turn may run against its true one): walked in
-    /// fixed steps both ways, up to the turn of a fast object over a long readout, with its
-    /// score. Only a shear the frames agree with far better counts (see [`MIN_FAR_GAIN`]).
-    pub(super) fn run_far(&self) -> Option<(FoundShear, f64, PolarOutcome)> {
+    /// fixed steps both ways, up to the turn of a fast object over a long readout. Only a
+    /// shear the frames agree with far better counts (see [`MIN_FAR_GAIN`]).
+    pub(super) fn run_far(&self) -> Option<(FoundShear, PolarOutcome)> {
         if self.unsheared_score.is_nan() || self.unsheared_score <= 0.0 {
             return None;
         }
@@ -164,7 +162,7 @@ impl ShearSearch<'_> {
             .filter_map(|probe| Some((probe, self.walk(probe, MAX_FAR_DEG, FAR_TERMS)?)))
             .max_by(|a, b| a.1.score.total_cmp(&b.1.score))?;
         let (found, best) = self.settle(best, probe, MAX_FAR_DEG, FAR_TERMS)?;
-        Some((found, best.score, best.outcome))
+        Some((found, best.outcome))
     }
 
     /// The best shear walking from none in steps of `probe` while the agreement grows (up to
