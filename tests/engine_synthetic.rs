@@ -450,6 +450,24 @@ fn fan(blades: u32, blade_width: BladeWidth, translucent: bool, marked: bool) ->
     }
 }
 
+/// A fan of `blades` identical opaque blades, their texture seeded 1.
+fn plain_fan(blades: u32) -> Pattern {
+    Pattern::Fan {
+        blades,
+        seed: 1,
+        blade_width: BladeWidth::Normal,
+        translucent: false,
+        marked: false,
+    }
+}
+
+/// `ok` within 0.2 % of `rpm`, seen `fold`-fold.
+fn assert_ok_and_folded(m: &Measurement, rpm: f64, fold: u32) {
+    assert_eq!(m.status, Status::Ok, "{m:?}");
+    assert!(relative_error(m, rpm) < 0.002, "{m:?}");
+    assert_eq!(m.diagnostics.symmetry_order, fold, "{m:?}");
+}
+
 /// An open rotor: the static background shows between the blades.
 fn rotor(pattern: Pattern, rpm: f64, fps: f64, frames: usize) -> SynthSpec {
     SynthSpec {
@@ -484,13 +502,7 @@ fn a_tilted_open_fan_is_measured_about_its_axis() {
     // whose swept sectors stand out against this background unequally. Their moments are
     // pulled off the axis (measured so, it came out `ambiguous` 15 % slow, read as 1-fold);
     // the point the sectors meet at and their tips are not.
-    let blades = Pattern::Fan {
-        blades: 3,
-        seed: 1,
-        blade_width: BladeWidth::Normal,
-        translucent: false,
-        marked: false,
-    };
+    let blades = plain_fan(3);
     let spec = SynthSpec {
         width: 400,
         height: 400,
@@ -500,9 +512,7 @@ fn a_tilted_open_fan_is_measured_about_its_axis() {
         ..rotor(blades, 300.0, 60.0, 60)
     };
     let m = measure(&spec, &MeasureOptions::default());
-    assert_eq!(m.status, Status::Ok, "{m:?}");
-    assert!(relative_error(&m, 300.0) < 0.002, "{m:?}");
-    assert_eq!(m.diagnostics.symmetry_order, 3, "{m:?}");
+    assert_ok_and_folded(&m, 300.0, 3);
     // The outline is read from the rounded ends of the blades' sectors: close, not exact
     // (over whole turns its shape costs the speed nothing).
     let view = m.diagnostics.view_angle_deg.expect("a view angle");
@@ -711,13 +721,7 @@ fn the_rolling_shutter_rules_out_a_fans_slow_backward_alias() {
     // 900 RPM at 60 fps: 90°/frame of a 5-blade fan looks like 18°/frame backwards (180 RPM).
     // Its rows, read out over 15 ms, show it turned up to 81° further from the top row to the
     // bottom one, the way it truly turns: the backward speeds are ruled out.
-    let five = Pattern::Fan {
-        blades: 5,
-        seed: 1,
-        blade_width: BladeWidth::Normal,
-        translucent: false,
-        marked: false,
-    };
+    let five = plain_fan(5);
     let spec = SynthSpec {
         exposure_frac: 0.5,
         readout_s: 0.015,
@@ -781,6 +785,36 @@ fn a_shear_beyond_the_frames_speed_shows_a_fan_turns_faster_than_they_show() {
     let spec = rotor(fan(4, BladeWidth::Normal, false, false), 50.0, 30.0, 45);
     let m = measure(&spec, &MeasureOptions::default());
     assert_eq!(m.diagnostics.rolling_shutter_turn_deg, None, "{m:?}");
+}
+
+#[test]
+fn a_tilted_fan_over_a_busy_scene_is_outlined_and_its_blades_seen_alike() {
+    // A 3-blade fan at 150 RPM, 60° to the axis, over a scene of medium-sized patches: the
+    // pale blades flicker little over pale patches, so the swept region at Otsu's threshold
+    // lost most of the disc (an outline a third too small, at the wrong angle), and the frames
+    // showed the blades' edges against what lies behind them, so the fan read 1-fold: it came
+    // out ambiguous at 900 RPM with the truth not listed. The region found at a lower
+    // threshold with its holes filled is the disc, and against the next frame the blades
+    // match their look-alikes as well as themselves.
+    let blades = plain_fan(3);
+    let spec = SynthSpec {
+        width: 640,
+        height: 480,
+        view_tilt_deg: 60.0,
+        tilt_axis_deg: 30.0,
+        radius_frac: 0.6,
+        exposure_frac: 0.12,
+        noise_sigma: 2.0,
+        background_seed: 2,
+        background_cell_frac: 0.12,
+        ..rotor(blades, 150.0, 30.0, 45)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_ok_and_folded(&m, 150.0, 3);
+    let outline = m.diagnostics.object_ellipse.expect("an outline");
+    // 0.6 of half the shorter side: 144 px, 72 px across the tilt.
+    assert!((outline.a - 144.0).abs() < 0.05 * 144.0, "{outline:?}");
+    assert!((outline.b - 72.0).abs() < 0.05 * 72.0, "{outline:?}");
 }
 
 #[test]

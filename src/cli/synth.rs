@@ -65,6 +65,10 @@ pub struct SynthArgs {
     /// Per-frame timestamp jitter as a fraction of the frame interval (variable frame rate).
     #[arg(long, default_value_t = 0.0)]
     pub jitter: f64,
+    /// Size of the background's texture patches, as a fraction of the shorter picture side
+    /// (0.2: a few soft patches; 0.03: a busy scene).
+    #[arg(long, default_value_t = 0.2)]
+    pub background_cell: f64,
     /// Seeds the texture, the background, the noise, the shake and the jitter.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -114,6 +118,7 @@ pub fn run(args: SynthArgs) -> i32 {
         exposure_frac: args.blur,
         shake_px: args.shake,
         background_seed: args.seed.wrapping_add(1),
+        background_cell_frac: args.background_cell,
         timestamp_jitter_frac: args.jitter,
         grille: args.grille,
         housing: args.housing,

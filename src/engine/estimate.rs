@@ -60,33 +60,51 @@ impl<'a> CorrelationCache<'a> {
         self.cache.extend(missing.into_iter().zip(correlations));
     }
 
-    /// How well colour alone agrees with a hypothesis: the mean colour correlation of (up to
-    /// [`COLOUR_PAIRS`] of) its pairs at the rotation the hypothesis gives them. Grey
+    /// How well luma alone and colour alone agree with a hypothesis: the mean correlations of
+    /// (up to [`COLOUR_PAIRS`] of) its pairs at the rotation the hypothesis gives them. Grey
     /// look-alikes of a marked object agree equally in luma, but only the true one in colour.
-    pub fn colour_agreement(&self, hypothesis: &Hypothesis) -> f64 {
+    pub fn channel_agreement(&self, hypothesis: &Hypothesis) -> ChannelAgreement {
         let pairs = &hypothesis.pairs;
         if pairs.is_empty() {
-            return 0.0;
+            return ChannelAgreement::default();
         }
         let stride = pairs.len().div_ceil(COLOUR_PAIRS);
         let chosen: Vec<&PairRotation> = pairs.iter().step_by(stride).collect();
         let (correlator, spectra) = (self.correlator, self.spectra);
-        let scores = super::parallel::map(&chosen, |p| {
+        let at_rotation = |p: &PairRotation, channels: Channels| {
             let correlation =
-                correlator.correlate_channels(&spectra[p.from], &spectra[p.to], Channels::Colour);
+                correlator.correlate_channels(&spectra[p.from], &spectra[p.to], channels);
             let per_bin = degrees_per_bin(correlation.len());
             let index = (p.degrees / per_bin).round() as i64;
             correlation[index.rem_euclid(correlation.len() as i64) as usize]
+        };
+        let scores = super::parallel::map(&chosen, |p| {
+            (
+                at_rotation(p, Channels::Luma),
+                at_rotation(p, Channels::Colour),
+            )
         });
-        scores.iter().sum::<f64>() / scores.len() as f64
+        let n = scores.len() as f64;
+        ChannelAgreement {
+            luma: scores.iter().map(|s| s.0).sum::<f64>() / n,
+            colour: scores.iter().map(|s| s.1).sum::<f64>() / n,
+        }
     }
 
-    /// One frame's correlation with itself over `channels` (not kept: symmetry asks once).
-    pub fn self_correlation(&self, frame: usize, channels: Channels) -> Vec<f64> {
-        let spectra = &self.spectra[frame];
+    /// The correlation of frame `from` with frame `to` (itself, when they are one) over
+    /// `channels` (not kept: symmetry asks once).
+    pub fn channel_correlation(&self, from: usize, to: usize, channels: Channels) -> Vec<f64> {
+        let spectra = self.spectra;
         self.correlator
-            .correlate_channels(spectra, spectra, channels)
+            .correlate_channels(&spectra[from], &spectra[to], channels)
     }
+}
+
+/// How well a hypothesis's rotations match the frames in luma alone and in colour alone.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ChannelAgreement {
+    pub luma: f64,
+    pub colour: f64,
 }
 
 /// Angle model θ(t) = ω·(t − t_ref) + ½·α·(t − t_ref)² (+ const).

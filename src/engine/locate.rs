@@ -152,6 +152,9 @@ pub struct SweptRegion {
     /// which pulls the moments off the axis (a 3-blade fan at 45° came out 30 px off centre
     /// and 15° too oblique), while the meeting point and the tips stay.
     pub tips: Option<EllipseParams>,
+    /// The region found again at a lower threshold with its holes filled, a further outline
+    /// for the frames to judge (see [`filled_ellipse`]).
+    pub filled: Option<EllipseParams>,
     /// Mean temporal spread inside the region over the mean outside (texture/motion contrast).
     pub contrast: f64,
 }
@@ -191,8 +194,54 @@ pub fn swept_region(frames: &[Frame]) -> Option<SweptRegion> {
     Some(SweptRegion {
         ellipse,
         tips,
+        filled: filled_ellipse(&spread, threshold).filter(|f| f.a * f.b <= ellipse.a * ellipse.b),
         contrast: inside / outside.max(1e-6),
     })
+}
+
+/// Share of Otsu's threshold at which [`filled_ellipse`] finds the region again.
+const LOW_THRESHOLD_SHARE: f32 = 1.0 / 3.0;
+
+/// The swept region's ellipse at a third of the threshold, its holes filled. Otsu's threshold
+/// splits the spread picture into two classes, but a rotor's own spread is broad: a pale blade
+/// passing over a pale patch of background flickers far less than over a dark one, and the
+/// threshold then falls inside the object. The region loses those patches, holes and bites of
+/// its rim, and its moments move (a 3-blade fan over a mottled background came out 12 px off
+/// centre at a radius of 182 px; at a third of the threshold, filled, within 1 px). A real
+/// clip's shaking background or a hand passes the lower threshold too, so this is one more
+/// outline for the frames to judge, not a replacement, and only when it is no larger than
+/// the region's own: filled holes (a static hub, faint patches) shrink a region's moments
+/// towards the disc's, while a lower threshold that lets in the scene around grows them
+/// (15–35 % on most real clips filmed by hand).
+fn filled_ellipse(spread: &Plane, threshold: f32) -> Option<EllipseParams> {
+    let (w, h) = (spread.width, spread.height);
+    let low = threshold * LOW_THRESHOLD_SHARE;
+    let mask: Vec<bool> = spread.data.iter().map(|v| *v > low).collect();
+    let region = fill_spans(&major_components(&mask, w, h), w, h);
+    if region.len() < 64 {
+        return None;
+    }
+    trimmed_ellipse(region, w, |r| region_moments(r, w)).map(|(ellipse, _)| ellipse)
+}
+
+/// The pixels that lie between a region's first and last pixel both in their row and in their
+/// column: a convex region with its holes filled (a notch in its edge stays where its row or
+/// its column ends there).
+fn fill_spans(region: &[usize], width: usize, height: usize) -> Vec<usize> {
+    let mut rows = vec![(usize::MAX, 0); height];
+    let mut columns = vec![(usize::MAX, 0); width];
+    for &i in region {
+        let (x, y) = (i % width, i / width);
+        rows[y] = (rows[y].0.min(x), rows[y].1.max(x));
+        columns[x] = (columns[x].0.min(y), columns[x].1.max(y));
+    }
+    (0..width * height)
+        .filter(|&i| {
+            let (x, y) = (i % width, i / width);
+            let within = |(first, last): (usize, usize), at: usize| first <= at && at <= last;
+            within(rows[y], x) && within(columns[x], y)
+        })
+        .collect()
 }
 
 /// The ellipse of a swept region of thin lines (spokes): their common point is the centre
@@ -335,6 +384,62 @@ mod tests {
             "{e:?}"
         );
         assert!((e.theta - 0.5).abs() < 0.01);
+    }
+
+    #[test]
+    fn filling_spans_closes_holes_but_adds_nothing_outside() {
+        let (w, h) = (9, 7);
+        // A 5×5 block at (2..7, 1..6) with a hole in the middle and a notch in its top edge:
+        // the hole is closed; the notch, where its column ends, stays.
+        let block = |x: usize, y: usize| (2..7).contains(&x) && (1..6).contains(&y);
+        let notch = |x: usize, y: usize| (x, y) == (3, 1);
+        let missing = |x: usize, y: usize| (x, y) == (4, 3) || notch(x, y);
+        let region: Vec<usize> = (0..w * h)
+            .filter(|&i| block(i % w, i / w) && !missing(i % w, i / w))
+            .collect();
+        assert_eq!(region.len(), 23);
+        let filled = fill_spans(&region, w, h);
+        let expected: Vec<usize> = (0..w * h)
+            .filter(|&i| block(i % w, i / w) && !notch(i % w, i / w))
+            .collect();
+        assert_eq!(filled, expected);
+    }
+
+    #[test]
+    fn the_filled_outline_of_a_region_with_faint_patches_is_the_whole_disc() {
+        // A swept disc of radius 30 at (50, 40) whose spread is strong (40) on its left half and
+        // faint (12, as over a background the blades match) on its right.
+        let (w, h) = (100, 80);
+        let data = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64 - 50.0, (i / w) as f64 - 40.0);
+                match (x.hypot(y) <= 30.0, x < 0.0) {
+                    (false, _) => 0.5,
+                    (true, true) => 40.0,
+                    (true, false) => 12.0,
+                }
+            })
+            .collect();
+        let spread = Plane {
+            width: w,
+            height: h,
+            data,
+        };
+        // A threshold between the two levels, where Otsu's falls when the object's own spread
+        // is broad, keeps only the strong half: its moments sit 13 px left of the centre.
+        let threshold = 30.0;
+        let strong: Vec<usize> = (0..w * h).filter(|&i| spread.data[i] > threshold).collect();
+        let half = region_moments(&strong, w).unwrap();
+        assert!(half.cx < 40.0, "{half:?}");
+        let e = filled_ellipse(&spread, threshold).unwrap();
+        assert!(
+            (e.cx - 50.0).abs() < 0.5 && (e.cy - 40.0).abs() < 0.5,
+            "{e:?}"
+        );
+        assert!(
+            (e.a - 30.0).abs() < 1.5 && (e.b - 30.0).abs() < 1.5,
+            "{e:?}"
+        );
     }
 
     #[test]

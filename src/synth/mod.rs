@@ -81,6 +81,10 @@ pub struct SynthSpec {
     pub shake_px: f64,
     /// Seeds the static background, and (salted) the noise, the shake and the jitter.
     pub background_seed: u64,
+    /// Size of the background's texture patches as a fraction of the shorter picture side:
+    /// 0.2 is a few soft patches, 0.03 a busy scene (foliage, a patterned wall) whose
+    /// detail changes from one blade gap to the next.
+    pub background_cell_frac: f64,
     /// Variable frame rate: each frame's time moves by up to this fraction of the nominal
     /// interval (uniformly, the first frame stays at 0). Applies to the rendering time and the
     /// encoded timestamp alike. At most [`MAX_TIMESTAMP_JITTER_FRAC`]; keep it ≤ 0.25 if no
@@ -115,6 +119,7 @@ impl Default for SynthSpec {
             exposure_frac: 0.0,
             shake_px: 0.0,
             background_seed: 7,
+            background_cell_frac: 0.2,
             timestamp_jitter_frac: 0.0,
             grille: None,
             housing: false,
@@ -262,6 +267,13 @@ impl SynthSpec {
             return fail(format!(
                 "rolling-shutter readout {} s must lie in 0..=1",
                 self.readout_s
+            ));
+        }
+        // Patches below a hundredth of the picture would be finer than a pixel at small sizes.
+        if !(0.01..=1.0).contains(&self.background_cell_frac) {
+            return fail(format!(
+                "background patch size {} must lie in 0.01..=1 of the picture",
+                self.background_cell_frac
             ));
         }
         Ok(())

@@ -338,7 +338,7 @@ fn disc_plane_map(spec: &SynthSpec) -> [f64; 4] {
 /// The static background, with a margin for the shake.
 fn background_table(spec: &SynthSpec) -> RgbaTable {
     let margin = spec.shake_px.ceil() as usize + 3;
-    let cell = spec.width.min(spec.height) as f64 / 5.0;
+    let cell = spec.width.min(spec.height) as f64 * spec.background_cell_frac;
     let seed = spec.background_seed;
     RgbaTable::opaque(
         spec.width as usize + 2 * margin,

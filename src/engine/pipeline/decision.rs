@@ -15,7 +15,7 @@ use crate::engine::alias::{
 };
 use crate::engine::angle::TrackRate;
 use crate::engine::blur::fold_arc;
-use crate::engine::estimate::Hypothesis;
+use crate::engine::estimate::{ChannelAgreement, Hypothesis};
 use crate::engine::shutter::Shear;
 use crate::engine::stats::wrap_period;
 use crate::engine::types::{
@@ -84,9 +84,9 @@ pub(super) struct Cues<'a> {
     pub coloured: bool,
     /// Whether the motion was followed too weakly for the frames alone to settle a speed.
     pub low_texture: bool,
-    /// How well colour alone agrees with a hypothesis (see
-    /// [`crate::engine::estimate::CorrelationCache::colour_agreement`]).
-    pub colour_agreement: &'a dyn Fn(&Hypothesis) -> f64,
+    /// How well luma alone and colour alone agree with a hypothesis (see
+    /// [`crate::engine::estimate::CorrelationCache::channel_agreement`]).
+    pub channel_agreement: &'a dyn Fn(&Hypothesis) -> ChannelAgreement,
     pub options: &'a MeasureOptions,
 }
 
@@ -341,17 +341,17 @@ impl Decision {
     }
 }
 
-/// How well colour alone agrees with each pooled hypothesis, worked out once, and only for a
-/// coloured object (a grey one's colour planes carry nothing to agree on).
+/// How well luma alone and colour alone agree with each pooled hypothesis, worked out once,
+/// and only for a coloured object (a grey one's colour planes carry nothing to agree on).
 struct ColourAgreements<'h> {
-    values: Vec<(&'h Hypothesis, f64)>,
+    values: Vec<(&'h Hypothesis, ChannelAgreement)>,
 }
 
 impl<'h> ColourAgreements<'h> {
     fn new(pool: &[&'h Hypothesis], cues: &Cues<'_>) -> Self {
         let values = if cues.coloured {
             pool.iter()
-                .map(|h| (*h, (cues.colour_agreement)(h)))
+                .map(|h| (*h, (cues.channel_agreement)(h)))
                 .collect()
         } else {
             Vec::new()
@@ -359,18 +359,29 @@ impl<'h> ColourAgreements<'h> {
         Self { values }
     }
 
-    fn of(&self, h: &Hypothesis) -> Option<f64> {
+    fn channels_of(&self, h: &Hypothesis) -> Option<ChannelAgreement> {
         self.values
             .iter()
             .find(|(other, _)| std::ptr::eq(*other, h))
             .map(|(_, value)| *value)
     }
 
+    /// How well colour alone agrees with `h`.
+    fn of(&self, h: &Hypothesis) -> Option<f64> {
+        self.channels_of(h).map(|a| a.colour)
+    }
+
     /// Whether colour agrees with `h` about as well as with `chosen` (always, for a grey
-    /// object).
+    /// object), beyond what luma agrees less with it: a copy the frames follow less well (a
+    /// slightly wrong outline shape leaves a tilted fan's look-alikes a little off, and a
+    /// background showing between the blades matches at no turn but the true one) agrees
+    /// less in luma too, while a coloured mark costs a copy its colour agreement alone.
     fn alike(&self, chosen: &Hypothesis, h: &Hypothesis) -> bool {
-        match (self.of(chosen), self.of(h)) {
-            (Some(own), Some(other)) => own - other < COLOUR_MARGIN,
+        match (self.channels_of(chosen), self.channels_of(h)) {
+            (Some(own), Some(other)) => {
+                let luma_shortfall = (own.luma - other.luma).max(0.0);
+                own.colour - other.colour - luma_shortfall < COLOUR_MARGIN
+            }
             _ => true,
         }
     }
@@ -652,5 +663,45 @@ fn settle(rungs: &mut Vec<Rung>, cues: &Cues<'_>, in_doubt: bool) -> Settled {
         Settled::Open
     } else {
         Settled::Frames
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::estimate::RateModel;
+
+    fn hypothesis(rpm: f64) -> Hypothesis {
+        Hypothesis {
+            model: RateModel {
+                t_ref: 0.0,
+                omega: 6.0 * rpm,
+                alpha: 0.0,
+                omega_error: 0.0,
+            },
+            pairs: Vec::new(),
+            score: 0.6,
+        }
+    }
+
+    #[test]
+    fn colour_tells_copies_apart_only_where_it_agrees_worse_than_luma() {
+        let (chosen, marked_copy, weak_copy) =
+            (hypothesis(150.0), hypothesis(750.0), hypothesis(-450.0));
+        let agreement = |luma, colour| ChannelAgreement { luma, colour };
+        let colour = ColourAgreements {
+            values: vec![
+                (&chosen, agreement(0.6, 0.6)),
+                // A coloured mark: the copy matches in luma as well, in colour far worse.
+                (&marked_copy, agreement(0.6, 0.3)),
+                // A copy followed less well: worse in luma and colour alike.
+                (&weak_copy, agreement(0.4, 0.41)),
+            ],
+        };
+        assert!(!colour.alike(&chosen, &marked_copy));
+        assert!(colour.alike(&chosen, &weak_copy));
+        // A grey object has no colour agreements: every copy is alike.
+        let grey = ColourAgreements { values: Vec::new() };
+        assert!(grey.alike(&chosen, &marked_copy));
     }
 }

@@ -31,11 +31,8 @@ pub(super) struct ChosenGeometry {
     pub shear_cue: Option<Shear>,
 }
 
-/// A shear beyond the frames' own speed counts when the frames agree at least this well with
-/// it undone (0.81–0.92 on synthetic fans read out over 10–30 ms; a tissue pack filmed by
-/// a phone, poorly followed at 0.43, agreed 0.46 with a chance shear the wrong way round)…
-const MIN_FAR_AGREEMENT: f64 = 0.6;
-/// …and this much better (relative) than with any geometry judged without it.
+/// A shear beyond the frames' own speed counts when the frames agree this much better
+/// (relative) with it undone than with any geometry judged without it.
 const MIN_FAR_EDGE: f64 = 0.05;
 
 /// A shear found beyond the frames' own speed, with the geometry it was found on judged
@@ -194,7 +191,7 @@ impl<'a> Judge<'a> {
         let unsheared = self.best.as_ref()?.score;
         let far = attempt.score;
         tracing::debug!(far, unsheared, "shear beyond the frames' speed");
-        if far < MIN_FAR_AGREEMENT || far <= unsheared * (1.0 + MIN_FAR_EDGE) {
+        if far <= unsheared * (1.0 + MIN_FAR_EDGE) {
             return None;
         }
         Some(self.branch(found, attempt))
@@ -263,7 +260,8 @@ fn unsheared_or_sheared(
 }
 
 /// Candidate geometries: the swept region's (any speed, but a thick or tilted object's
-/// silhouette can be off-centre), its sectors' tips where it is sectors, the trajectories'
+/// silhouette can be off-centre), its sectors' tips where it is sectors, its outline found
+/// again with holes filled (where parts of it flicker faintly), the trajectories'
 /// common ellipse (exact where points could
 /// be followed), and the flicker picture's most concentric one. The polar match itself
 /// decides: a wrong centre leaves inner rings that do not enclose the axis, and the frames
@@ -289,6 +287,9 @@ pub(super) fn choose_geometry(
     }
     if let Some(tips) = swept.and_then(|s| s.tips) {
         candidates.push((tips, (tips.cx, tips.cy)));
+    }
+    if let Some(filled) = swept.and_then(|s| s.filled) {
+        candidates.push((filled, (filled.cx, filled.cy)));
     }
     // With many agreeing tracks the object's ellipse is the tracks' own: judge it once.
     candidates.dedup();

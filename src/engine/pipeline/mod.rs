@@ -34,7 +34,7 @@ use std::time::Instant;
 use super::blur::{MotionBlur, motion_blur, ring_power};
 use super::decode::{self, DecodeRequest, Readout};
 use super::error::EngineError;
-use super::estimate::{CorrelationCache, Hypothesis, solve_angles, window_rate};
+use super::estimate::{ChannelAgreement, CorrelationCache, Hypothesis, solve_angles, window_rate};
 use super::homography::{PlaneRotation, plane_rotation};
 use super::image::Frame;
 use super::locate::{SweptRegion, swept_region};
@@ -357,10 +357,12 @@ impl Engine {
             tracing::debug!(?shear, "rolling shutter");
             shear.filter(Shear::is_clear)
         };
-        let colour_agreement = |h: &Hypothesis| {
+        let channel_agreement = |h: &Hypothesis| {
             cache
                 .as_ref()
-                .map_or(0.0, |c: &CorrelationCache<'_>| c.colour_agreement(h))
+                .map_or(ChannelAgreement::default(), |c: &CorrelationCache<'_>| {
+                    c.channel_agreement(h)
+                })
         };
         let decision = polar.as_ref().map(|p| {
             let cues = decision::Cues {
@@ -372,7 +374,7 @@ impl Engine {
                 read_shear: &read_shear,
                 coloured: cues.coloured,
                 low_texture: flags::low_texture(swept.as_ref(), Some(p.follow_score())),
-                colour_agreement: &colour_agreement,
+                channel_agreement: &channel_agreement,
                 options,
             };
             decision::decide(p, &cues)

@@ -103,22 +103,60 @@ pub(super) fn judge_on_window(
 /// although the object is as symmetric as ever.
 const SYMMETRY_RESOLUTION_DEG: f64 = 1.0;
 
-/// The largest k (2..=8) whose k-fold symmetry score passes, else 1, judged on the
-/// autocorrelation smoothed to [`SYMMETRY_RESOLUTION_DEG`].
-fn symmetry_order(autocorrelation: &[f64]) -> u32 {
-    let len = autocorrelation.len();
-    let reach = (SYMMETRY_RESOLUTION_DEG * len as f64 / 360.0).round() as usize;
-    let smoothed: Vec<f64> = (0..len)
-        .map(|i| {
-            (i + len - reach..=i + len + reach)
-                .map(|j| autocorrelation[j % len])
-                .sum()
+/// The largest k (2..=8) whose k-fold symmetry score passes in any of `correlations` (each
+/// with its best match at index 0), else 1, judged on them smoothed to
+/// [`SYMMETRY_RESOLUTION_DEG`].
+fn symmetry_order(correlations: &[Vec<f64>]) -> u32 {
+    let smoothed: Vec<Vec<f64>> = correlations
+        .iter()
+        .filter(|c| !c.is_empty())
+        .map(|correlation| {
+            let len = correlation.len();
+            let reach = (SYMMETRY_RESOLUTION_DEG * len as f64 / 360.0).round() as usize;
+            (0..len)
+                .map(|i| {
+                    (i + len - reach..=i + len + reach)
+                        .map(|j| correlation[j % len])
+                        .sum()
+                })
+                .collect()
         })
         .collect();
     (2..=8)
         .rev()
-        .find(|&k| symmetry_score(&smoothed, k) > SYMMETRY_THRESHOLD)
+        .find(|&k| {
+            smoothed
+                .iter()
+                .any(|c| symmetry_score(c, k) > SYMMETRY_THRESHOLD)
+        })
         .unwrap_or(1)
+}
+
+/// A circular correlation turned so that its best match stands at index 0.
+fn about_best(mut correlation: Vec<f64>) -> Vec<f64> {
+    let best = (0..correlation.len())
+        .max_by(|&a, &b| correlation[a].total_cmp(&correlation[b]))
+        .unwrap_or(0);
+    correlation.rotate_left(best);
+    correlation
+}
+
+/// The correlations of `pairs` (frame indices) over `channels`, each turned about its best
+/// match, summed (symmetry is read against index 0, so how many were summed does not matter).
+fn mean_about_best(
+    cache: &CorrelationCache<'_>,
+    pairs: &[(usize, usize)],
+    channels: Channels,
+) -> Vec<f64> {
+    let mut sum: Option<Vec<f64>> = None;
+    for &(from, to) in pairs {
+        let turned = about_best(cache.channel_correlation(from, to, channels));
+        match sum.as_mut() {
+            None => sum = Some(turned),
+            Some(s) => s.iter_mut().zip(turned).for_each(|(a, b)| *a += b),
+        }
+    }
+    sum.unwrap_or_default()
 }
 
 /// Symmetry, then the speed hypotheses over `window` (indices into `times`, the differences'
@@ -129,21 +167,27 @@ pub(super) fn run_polar(
     window: Range<usize>,
     options: &MeasureOptions,
 ) -> PolarOutcome {
-    // Symmetry from a few frames' autocorrelations.
+    // Symmetry from a few frames: each one's correlation with itself, and for the grey
+    // picture with the next frame about their best match too. A rotor over a static
+    // background shows its blades' edges against what lies behind them, so its own look-alike
+    // turns match less well than no turn at all (a 3-blade fan over a mottled wall scored
+    // 3-fold 0.62 against a threshold of 0.75), while against the next frame every look-alike
+    // match is about as good as the best (0.89). The full picture is judged on itself alone:
+    // the next frame's best match is weaker than a frame's with itself, and a coloured mark
+    // would then cost its look-alikes too little to show (real spinners with coloured
+    // markers read 3-fold).
     let sample: Vec<usize> = window.clone().step_by((window.len() / 6).max(1)).collect();
-    let mean_auto = |channels: Channels| {
-        let mut sum: Option<Vec<f64>> = None;
-        for &i in &sample {
-            let auto = cache.self_correlation(i, channels);
-            match sum.as_mut() {
-                None => sum = Some(auto),
-                Some(s) => s.iter_mut().zip(auto).for_each(|(a, b)| *a += b),
-            }
-        }
-        sum.unwrap_or_default()
-    };
-    let symmetry_gray = symmetry_order(&mean_auto(Channels::Luma));
-    let symmetry_full = symmetry_order(&mean_auto(Channels::All));
+    let own: Vec<(usize, usize)> = sample.iter().map(|&i| (i, i)).collect();
+    let next: Vec<(usize, usize)> = sample
+        .iter()
+        .filter(|&&i| i + 1 < window.end)
+        .map(|&i| (i, i + 1))
+        .collect();
+    let symmetry_gray = symmetry_order(&[
+        mean_about_best(cache, &own, Channels::Luma),
+        mean_about_best(cache, &next, Channels::Luma),
+    ]);
+    let symmetry_full = symmetry_order(&[mean_about_best(cache, &own, Channels::All)]);
     let fold_order = options.blade_count.unwrap_or(symmetry_gray).max(1);
     let fold_deg = 360.0 / fold_order as f64;
 

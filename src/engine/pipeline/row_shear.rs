@@ -47,6 +47,15 @@ const MAX_FAR_DEG: f64 = 120.0;
 /// fan at 400 RPM, 30 fps, 15 ms readout gains 110 %, one at 620 RPM and 10 ms 30 %).
 const MIN_FAR_GAIN: f64 = 0.25;
 
+/// A shear beyond the frames' own speed counts only when the frames agree at least this well
+/// with it undone (0.81–0.92 on synthetic fans read out over 10–30 ms; a tissue pack filmed by
+/// a phone, poorly followed at 0.43, agreed 0.46 with a chance shear the wrong way round).
+const MIN_FAR_AGREEMENT: f64 = 0.6;
+/// A walk's best is polished only when it agrees within this much (relative) of what it
+/// needs: polishing moves a parabola-placed shear's agreement by about a per cent (0.461 to
+/// 0.464 on that tissue pack), and its six trials are the far walk's dearest part.
+const POLISH_REACH: f64 = 0.1;
+
 /// Relative standard error of a shear found by agreement, as the decision's cue.
 const CUE_ERROR: f64 = 0.15;
 
@@ -61,20 +70,23 @@ const POLISH_HALVINGS: usize = 3;
 const SAME_SPEED: f64 = 0.05;
 const FAR_SAME_SPEED: f64 = 0.15;
 
-/// What a walk needs of a shear: how much better the frames must agree with it, and how far
-/// the speed may move.
+/// What a walk needs of a shear: how much better the frames must agree with it, how well at
+/// least, and how far the speed may move.
 #[derive(Debug, Clone, Copy)]
 struct Terms {
     min_gain: f64,
+    min_score: f64,
     same_speed: f64,
 }
 
 const OWN_TERMS: Terms = Terms {
     min_gain: MIN_GAIN,
+    min_score: 0.0,
     same_speed: SAME_SPEED,
 };
 const FAR_TERMS: Terms = Terms {
     min_gain: MIN_FAR_GAIN,
+    min_score: MIN_FAR_AGREEMENT,
     same_speed: FAR_SAME_SPEED,
 };
 
@@ -191,7 +203,8 @@ impl ShearSearch<'_> {
         Some(best)
     }
 
-    /// The walk's best, polished, when the frames agree clearly better with it.
+    /// The walk's best, polished, when the frames agree clearly better with it (and nearly as
+    /// well as the terms ask at least).
     fn settle(
         &self,
         best: Trial,
@@ -199,8 +212,9 @@ impl ShearSearch<'_> {
         reach: f64,
         terms: Terms,
     ) -> Option<(FoundShear, Trial)> {
-        let worth_undoing = |t: &Trial| t.score >= self.unsheared_score * (1.0 + terms.min_gain);
-        let best = if worth_undoing(&best) {
+        let gains = |t: &Trial| t.score >= self.unsheared_score * (1.0 + terms.min_gain);
+        let worth_undoing = |t: &Trial| gains(t) && t.score >= terms.min_score;
+        let best = if gains(&best) && best.score >= terms.min_score * (1.0 - POLISH_REACH) {
             self.polish(best, probe, reach, terms)
         } else {
             best
