@@ -140,13 +140,27 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 }
 
 /// The clip's file in `dir`, synthesised unless a finished one is already there.
+/// Where a clip and its ground-truth record are cached.
+fn cached_paths(dir: &Path, spec: &SynthSpec) -> (PathBuf, PathBuf) {
+    let stem = clip_file_stem(spec);
+    (
+        dir.join(format!("{stem}.mp4")),
+        dir.join(format!("{stem}.json")),
+    )
+}
+
+/// Whether a clip is cached: its ground-truth record is written last, so its presence means
+/// the video is complete.
+fn is_cached(dir: &Path, clip: &ScalingClip) -> bool {
+    let (video, record) = cached_paths(dir, &clip.spec());
+    video.is_file() && record.is_file()
+}
+
 fn prepare_clip(dir: &Path, clip: &ScalingClip) -> Result<PathBuf, String> {
     let spec = clip.spec();
     let stem = clip_file_stem(&spec);
-    let video = dir.join(format!("{stem}.mp4"));
-    let record = dir.join(format!("{stem}.json"));
-    // The ground-truth record is written last, so its presence means the video is complete.
-    if video.is_file() && record.is_file() {
+    let (video, record) = cached_paths(dir, &spec);
+    if is_cached(dir, clip) {
         eprintln!("{}: reusing {}", clip.name, video.display());
         return Ok(video);
     }
@@ -616,7 +630,11 @@ pub fn run(clips_dir: &Path, quick: bool, repeat: usize) -> i32 {
         .iter()
         .filter(|c| !(quick && c.slow_to_make))
         .collect();
+    let synthesising = clips.iter().any(|c| !is_cached(clips_dir, c));
     let prepared = prepare_all(clips_dir, &clips);
+    if synthesising && std::env::var_os(FRESH_RUN).is_none() {
+        return measure_in_fresh_process(&exe);
+    }
     let tools = Tools {
         exe,
         ffmpeg: find_on_path("ffmpeg"),
@@ -640,6 +658,29 @@ pub fn run(clips_dir: &Path, quick: bool, repeat: usize) -> i32 {
         return 2;
     }
     if summarise(&outcomes) { 0 } else { 1 }
+}
+
+/// Set on the bench run [`measure_in_fresh_process`] starts, which never starts another.
+const FRESH_RUN: &str = "SPINRATE_SCALING_FRESH_RUN";
+
+/// Runs this same bench again in a new process, now that every clip is cached, and returns
+/// its exit code. Synthesis leaves this process's memory high (every clip read 244 MB when
+/// the run had made them, 113–212 MB from the cache), and each estimate child starts from it
+/// (exec records the peak of the address space it replaces), which handing free memory back
+/// does not undo.
+fn measure_in_fresh_process(exe: &Path) -> i32 {
+    eprintln!("every clip is made: measuring from a fresh process");
+    match Command::new(exe)
+        .args(std::env::args_os().skip(1))
+        .env(FRESH_RUN, "1")
+        .status()
+    {
+        Ok(status) => status.code().unwrap_or(2),
+        Err(e) => {
+            eprintln!("error: cannot start {}: {e}", exe.display());
+            2
+        }
+    }
 }
 
 fn print_intro(clips: usize, clips_dir: &Path, repeat: usize, tools: &Tools) {

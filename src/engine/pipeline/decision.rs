@@ -373,8 +373,7 @@ impl<'h> ColourAgreements<'h> {
 
     /// Whether colour agrees with `h` about as well as with `chosen` (always, for a grey
     /// object), beyond what luma agrees less with it: a copy the frames follow less well (a
-    /// slightly wrong outline shape leaves a tilted fan's look-alikes a little off, and a
-    /// background showing between the blades matches at no turn but the true one) agrees
+    /// slightly wrong outline shape leaves a tilted fan's look-alikes a little off) agrees
     /// less in luma too, while a coloured mark costs a copy its colour agreement alone.
     fn alike(&self, chosen: &Hypothesis, h: &Hypothesis) -> bool {
         match (self.channels_of(chosen), self.channels_of(h)) {
