@@ -139,30 +139,17 @@ fn fnv1a(bytes: &[u8]) -> u64 {
     })
 }
 
-/// The clip's file in `dir`, synthesised unless a finished one is already there.
-/// Where a clip and its ground-truth record are cached.
-fn cached_paths(dir: &Path, spec: &SynthSpec) -> (PathBuf, PathBuf) {
-    let stem = clip_file_stem(spec);
-    (
-        dir.join(format!("{stem}.mp4")),
-        dir.join(format!("{stem}.json")),
-    )
-}
-
-/// Whether a clip is cached: its ground-truth record is written last, so its presence means
-/// the video is complete.
-fn is_cached(dir: &Path, clip: &ScalingClip) -> bool {
-    let (video, record) = cached_paths(dir, &clip.spec());
-    video.is_file() && record.is_file()
-}
-
-fn prepare_clip(dir: &Path, clip: &ScalingClip) -> Result<PathBuf, String> {
+/// The clip's file in `dir`, synthesised unless a finished one is already there, and whether
+/// it was synthesised.
+fn prepare_clip(dir: &Path, clip: &ScalingClip) -> Result<(PathBuf, bool), String> {
     let spec = clip.spec();
     let stem = clip_file_stem(&spec);
-    let (video, record) = cached_paths(dir, &spec);
-    if is_cached(dir, clip) {
+    let video = dir.join(format!("{stem}.mp4"));
+    let record = dir.join(format!("{stem}.json"));
+    // The ground-truth record is written last, so its presence means the video is complete.
+    if video.is_file() && record.is_file() {
         eprintln!("{}: reusing {}", clip.name, video.display());
-        return Ok(video);
+        return Ok((video, false));
     }
     eprintln!(
         "{}: synthesising {} frames of {}x{} into {} …",
@@ -193,7 +180,7 @@ fn prepare_clip(dir: &Path, clip: &ScalingClip) -> Result<PathBuf, String> {
         clip.name,
         started.elapsed().as_secs_f64()
     );
-    Ok(video)
+    Ok((video, true))
 }
 
 /// What the scaling bench reads of `spinrate estimate --json`.
@@ -597,20 +584,26 @@ fn summarise(outcomes: &[Outcome]) -> bool {
 }
 
 /// Makes (or reuses) every clip first, so no measurement runs beside a synthesis.
-fn prepare_all<'a>(
-    dir: &Path,
-    clips: &[&'a ScalingClip],
-) -> Vec<(&'a ScalingClip, Result<PathBuf, String>)> {
-    clips
+/// A clip with its file, or why it could not be made.
+type Prepared<'a> = (&'a ScalingClip, Result<PathBuf, String>);
+
+/// Every clip prepared, and whether any was synthesised here.
+fn prepare_all<'a>(dir: &Path, clips: &[&'a ScalingClip]) -> (Vec<Prepared<'a>>, bool) {
+    let mut synthesised = false;
+    let prepared = clips
         .iter()
         .map(|&clip| {
-            let prepared = prepare_clip(dir, clip);
+            let prepared = prepare_clip(dir, clip).map(|(video, made)| {
+                synthesised |= made;
+                video
+            });
             if let Err(e) = &prepared {
                 eprintln!("{}: {e}", clip.name);
             }
             (clip, prepared)
         })
-        .collect()
+        .collect();
+    (prepared, synthesised)
 }
 
 pub fn run(clips_dir: &Path, quick: bool, repeat: usize) -> i32 {
@@ -630,9 +623,8 @@ pub fn run(clips_dir: &Path, quick: bool, repeat: usize) -> i32 {
         .iter()
         .filter(|c| !(quick && c.slow_to_make))
         .collect();
-    let synthesising = clips.iter().any(|c| !is_cached(clips_dir, c));
-    let prepared = prepare_all(clips_dir, &clips);
-    if synthesising && std::env::var_os(FRESH_RUN).is_none() {
+    let (prepared, synthesised) = prepare_all(clips_dir, &clips);
+    if synthesised && std::env::var_os(FRESH_RUN).is_none() {
         return measure_in_fresh_process(&exe);
     }
     let tools = Tools {

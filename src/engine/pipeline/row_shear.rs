@@ -105,7 +105,7 @@ impl FoundShear {
     /// refines the speed, it does not choose it (on a poorly followed clip a warp, or a
     /// geometry judged through it, that happens to favour another hypothesis is no shear).
     pub(super) fn keeps_speed(&self, rate_deg_s: f64) -> bool {
-        same_speed(rate_deg_s, self.rate_deg_s, self.same_speed)
+        is_same_speed(rate_deg_s, self.rate_deg_s, self.same_speed)
     }
 
     /// The shear as the decision's evidence of the object's true turn, with an error whose
@@ -119,7 +119,7 @@ impl FoundShear {
     }
 }
 
-fn same_speed(rate_deg_s: f64, reference_deg_s: f64, tolerance: f64) -> bool {
+fn is_same_speed(rate_deg_s: f64, reference_deg_s: f64, tolerance: f64) -> bool {
     (rate_deg_s - reference_deg_s).abs() <= tolerance * reference_deg_s.abs()
 }
 
@@ -156,7 +156,7 @@ impl ShearSearch<'_> {
         // object that turns against its apparent motion, past the sampling limit, is left to
         // [`Self::run_far`]).
         let probe = (self.rate_deg_s * PROBE_READOUT_S).clamp(-reach, reach);
-        let best = self.walk(probe, reach, OWN_TERMS)?;
+        let best = self.walk(probe, reach, OWN_TERMS.same_speed)?;
         let (found, best) = self.settle(best, probe, reach, OWN_TERMS)?;
         Some((found, best.outcome))
     }
@@ -171,7 +171,10 @@ impl ShearSearch<'_> {
         }
         let (probe, best) = [FAR_STEP_DEG, -FAR_STEP_DEG]
             .into_iter()
-            .filter_map(|probe| Some((probe, self.walk(probe, MAX_FAR_DEG, FAR_TERMS)?)))
+            .filter_map(|probe| {
+                let best = self.walk(probe, MAX_FAR_DEG, FAR_TERMS.same_speed)?;
+                Some((probe, best))
+            })
             .max_by(|a, b| a.1.score.total_cmp(&b.1.score))?;
         let (found, best) = self.settle(best, probe, MAX_FAR_DEG, FAR_TERMS)?;
         Some((found, best.outcome))
@@ -179,15 +182,15 @@ impl ShearSearch<'_> {
 
     /// The best shear walking from none in steps of `probe` while the agreement grows (up to
     /// `reach`), placed by a parabola through its neighbours; `None` when the first step
-    /// already agrees less than no shear.
-    fn walk(&self, probe: f64, reach: f64, terms: Terms) -> Option<Trial> {
-        let mut best = self.trial(probe, terms);
+    /// already agrees less than no shear. `same_speed`: see [`Self::trial`].
+    fn walk(&self, probe: f64, reach: f64, same_speed: f64) -> Option<Trial> {
+        let mut best = self.trial(probe, same_speed);
         if best.score <= self.unsheared_score {
             return None;
         }
         let mut samples = vec![(0.0, self.unsheared_score), (best.turn_deg, best.score)];
         while best.turn_deg.abs() + probe.abs() <= reach + 1e-9 {
-            let trial = self.trial(best.turn_deg + probe, terms);
+            let trial = self.trial(best.turn_deg + probe, same_speed);
             samples.push((trial.turn_deg, trial.score));
             if trial.score <= best.score {
                 break;
@@ -195,7 +198,7 @@ impl ShearSearch<'_> {
             best = trial;
         }
         if let Some(u) = parabola_vertex(&samples, best.turn_deg, probe) {
-            let trial = self.trial(u, terms);
+            let trial = self.trial(u, same_speed);
             if trial.score > best.score {
                 best = trial;
             }
@@ -215,7 +218,7 @@ impl ShearSearch<'_> {
         let gains = |t: &Trial| t.score >= self.unsheared_score * (1.0 + terms.min_gain);
         let worth_undoing = |t: &Trial| gains(t) && t.score >= terms.min_score;
         let best = if gains(&best) && best.score >= terms.min_score * (1.0 - POLISH_REACH) {
-            self.polish(best, probe, reach, terms)
+            self.polish(best, probe, reach, terms.same_speed)
         } else {
             best
         };
@@ -237,7 +240,7 @@ impl ShearSearch<'_> {
     /// sharply (a spoke a degree or two wide matches its look-alikes only within about that),
     /// which the parabola through samples a probe apart places only roughly (a 12-spoke
     /// wheel's 10.8° read as the 8.1° probe, and its 12-fold look-alikes were lost).
-    fn polish(&self, mut best: Trial, probe: f64, reach: f64, terms: Terms) -> Trial {
+    fn polish(&self, mut best: Trial, probe: f64, reach: f64, same_speed: f64) -> Trial {
         let mut step = probe.abs() / 2.0;
         for _ in 0..POLISH_HALVINGS {
             let tries = [best.turn_deg + step, best.turn_deg - step];
@@ -246,7 +249,7 @@ impl ShearSearch<'_> {
                 .into_iter()
                 .filter(|u| u * probe > 0.0 && u.abs() <= reach)
             {
-                let trial = self.trial(u, terms);
+                let trial = self.trial(u, same_speed);
                 if trial.score > best.score {
                     best = trial;
                     break;
@@ -264,15 +267,16 @@ impl ShearSearch<'_> {
         }
     }
 
-    /// The window's frames judged with shear `turn_deg` undone.
-    fn trial(&self, turn_deg: f64, terms: Terms) -> Trial {
+    /// The window's frames judged with shear `turn_deg` undone; the best hypothesis counts
+    /// only within `same_speed` (relative) of the search's speed.
+    fn trial(&self, turn_deg: f64, same_speed: f64) -> Trial {
         let shear = Some(self.shear(turn_deg));
         let (outcome, _) =
             judge_on_window(self.timeline, self.map, self.radius_px, shear, self.options);
         let score = outcome
             .hypotheses
             .first()
-            .filter(|h| same_speed(h.model.omega, self.rate_deg_s, terms.same_speed))
+            .filter(|h| is_same_speed(h.model.omega, self.rate_deg_s, same_speed))
             .map_or(0.0, |h| h.score);
         Trial {
             turn_deg,
