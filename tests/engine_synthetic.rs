@@ -521,13 +521,26 @@ fn a_tilted_open_fan_is_measured_about_its_axis() {
 
 #[test]
 fn a_thin_propeller_at_a_high_frame_rate_is_measured() {
-    // 2400 RPM at 240 fps: 60°/frame of a 2-blade propeller; the next look-alike turns
-    // 120°/frame the other way (4800 RPM).
+    // 2400 RPM at 240 fps: 60°/frame of a 2-blade propeller, a third of its 180° fold. The
+    // next look-alike turns exactly twice as far the other way (120°/frame, 4800 RPM), as a
+    // 4-blade fan past its limit at 60°/frame shows 30°/frame backwards: the frames put the
+    // slower first but do not settle it, and a range does.
     let spec = rotor(fan(2, BladeWidth::Thin, false, false), 2400.0, 240.0, 240);
     let m = measure(&spec, &MeasureOptions::default());
-    assert_eq!(m.status, Status::Ok, "{m:?}");
+    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    assert!(m.flags.contains(&Flag::Aliased), "{:?}", m.flags);
     assert!(relative_error(&m, 2400.0) < 0.002, "{m:?}");
-    assert_truth_among_candidates(&m, 4800.0);
+    assert_eq!(rank(&m, 4800.0), Some(1), "{:?}", m.candidates);
+    let hinted = measure(
+        &spec,
+        &MeasureOptions {
+            expected_rpm: Some(RpmRange::new(1000.0, 4000.0).unwrap()),
+            ..MeasureOptions::default()
+        },
+    );
+    assert_eq!(hinted.status, Status::Ok, "{hinted:?}");
+    assert_eq!(hinted.decided_by, Some(DecidedBy::ExpectedRpm));
+    assert!(relative_error(&hinted, 2400.0) < 0.002, "{hinted:?}");
 }
 
 #[test]

@@ -23,8 +23,11 @@ use crate::engine::types::{
 };
 
 /// The frames settle the slowest rung when its step is below this fraction of a fold: the
-/// next rung then turns at least 1.86 times as far per frame the other way.
-const DETERMINED_FOLD_FRACTION: f64 = 0.35;
+/// next rung then turns more than twice as far per frame the other way. At a third of a fold
+/// it turns exactly twice as far, and the two give the same frames: a 4-blade fan at 60°/frame
+/// (past its 45° limit) shows 30°/frame backwards, just as a 2-blade propeller at 60°/frame
+/// (inside its limit) shows itself, so neither is settled; the slower stays first.
+const DETERMINED_FOLD_FRACTION: f64 = 0.32;
 /// Hypotheses this close in score to the best are weighed as its possible look-alikes when
 /// the symmetry is read from their spacing: following a turned copy from a rougher start
 /// scores a little lower.
