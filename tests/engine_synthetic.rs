@@ -804,30 +804,40 @@ fn a_shear_beyond_the_frames_speed_shows_a_fan_turns_faster_than_they_show() {
 fn a_tilted_fan_over_a_busy_scene_is_outlined_and_its_blades_seen_alike() {
     // A 3-blade fan at 150 RPM, 60° to the axis, over a scene of medium-sized patches: the
     // pale blades flicker little over pale patches, so the swept region at Otsu's threshold
-    // lost most of the disc (an outline a third too small, at the wrong angle), and the frames
-    // showed the blades' edges against what lies behind them, so the fan read 1-fold: it came
-    // out ambiguous at 900 RPM with the truth not listed. The region found at a lower
-    // threshold with its holes filled is the disc, and against the next frame the blades
-    // match their look-alikes as well as themselves.
-    let blades = plain_fan(3);
-    let spec = SynthSpec {
-        width: 640,
-        height: 480,
-        view_tilt_deg: 60.0,
-        tilt_axis_deg: 30.0,
-        radius_frac: 0.6,
-        exposure_frac: 0.12,
-        noise_sigma: 2.0,
-        background_seed: 2,
-        background_cell_frac: 0.12,
-        ..rotor(blades, 150.0, 30.0, 45)
-    };
-    let m = measure(&spec, &MeasureOptions::default());
-    assert_ok_and_folded(&m, 150.0, 3);
-    let outline = m.diagnostics.object_ellipse.expect("an outline");
-    // 0.6 of half the shorter side: 144 px, 72 px across the tilt.
-    assert!((outline.a - 144.0).abs() < 0.05 * 144.0, "{outline:?}");
-    assert!((outline.b - 72.0).abs() < 0.05 * 72.0, "{outline:?}");
+    // lost most of the disc, and the frames showed the blades' edges against what lies behind
+    // them, so the fan read 1-fold. Over the first scene the outline came out a third too
+    // small, at the wrong angle, and the answer ambiguous at 900 RPM with the truth not
+    // listed; over the second the region was the quarter of the disc where the blades pass
+    // over dark patches, 75 px off its centre, and the answer `ok` at 450 RPM. The region
+    // found at a lower threshold with its holes filled is the disc, and against the next
+    // frame the blades match their look-alikes as well as themselves.
+    for (fan_seed, background_seed) in [(1, 2), (4, 5)] {
+        let blades = Pattern::Fan {
+            blades: 3,
+            seed: fan_seed,
+            blade_width: BladeWidth::Normal,
+            translucent: false,
+            marked: false,
+        };
+        let spec = SynthSpec {
+            width: 640,
+            height: 480,
+            view_tilt_deg: 60.0,
+            tilt_axis_deg: 30.0,
+            radius_frac: 0.6,
+            exposure_frac: 0.12,
+            noise_sigma: 2.0,
+            background_seed,
+            background_cell_frac: 0.12,
+            ..rotor(blades, 150.0, 30.0, 45)
+        };
+        let m = measure(&spec, &MeasureOptions::default());
+        assert_ok_and_folded(&m, 150.0, 3);
+        let outline = m.diagnostics.object_ellipse.expect("an outline");
+        // 0.6 of half the shorter side: 144 px, 72 px across the tilt.
+        assert!((outline.a - 144.0).abs() < 0.05 * 144.0, "{outline:?}");
+        assert!((outline.b - 72.0).abs() < 0.05 * 72.0, "{outline:?}");
+    }
 }
 
 #[test]

@@ -194,10 +194,28 @@ pub fn swept_region(frames: &[Frame]) -> Option<SweptRegion> {
     Some(SweptRegion {
         ellipse,
         tips,
-        filled: filled_ellipse(&spread, threshold).filter(|f| f.a * f.b <= ellipse.a * ellipse.b),
+        filled: filled_ellipse(&spread, threshold)
+            .filter(|f| filled_outline_is_judged(f, &ellipse)),
         contrast: inside / outside.max(1e-6),
     })
 }
+
+/// Whether the filled region's outline is offered beside the region's own: where it is no
+/// larger (filled holes, a static hub or faint patches, shrink a region's moments towards the
+/// disc's, while a lower threshold that lets in the scene around grows them: 8–75 % in area
+/// on the real clips filmed by hand, 2.6 times on one), or where the region's own outline
+/// is off its centre by more than [`PART_OFFSET`] of its minor semi-axis. The scene let in
+/// around a found disc moves the centre little, since the disc anchors the moments (at most
+/// 0.31 on the real clips); a region that is only the part of a disc where the blades pass
+/// over dark patches of the scene sits well off it (a tilted fan: 1.04, its outline a
+/// quarter of the disc's area).
+fn filled_outline_is_judged(filled: &EllipseParams, own: &EllipseParams) -> bool {
+    let offset = (filled.cx - own.cx).hypot(filled.cy - own.cy);
+    filled.a * filled.b <= own.a * own.b || offset > PART_OFFSET * filled.b
+}
+
+/// See [`filled_outline_is_judged`].
+const PART_OFFSET: f64 = 0.5;
 
 /// Share of Otsu's threshold at which [`filled_ellipse`] finds the region again.
 const LOW_THRESHOLD_SHARE: f32 = 1.0 / 3.0;
@@ -209,10 +227,8 @@ const LOW_THRESHOLD_SHARE: f32 = 1.0 / 3.0;
 /// its rim, and its moments move (a 3-blade fan over a mottled background came out 12 px off
 /// centre at a radius of 182 px; at a third of the threshold, filled, within 1 px). A real
 /// clip's shaking background or a hand passes the lower threshold too, so this is one more
-/// outline for the frames to judge, not a replacement, and only when it is no larger than
-/// the region's own: filled holes (a static hub, faint patches) shrink a region's moments
-/// towards the disc's, while a lower threshold that lets in the scene around grows them
-/// (15–35 % on most real clips filmed by hand).
+/// outline for the frames to judge, not a replacement, and only where
+/// [`filled_outline_is_judged`].
 fn filled_ellipse(spread: &Plane, threshold: f32) -> Option<EllipseParams> {
     let (w, h) = (spread.width, spread.height);
     let low = threshold * LOW_THRESHOLD_SHARE;
@@ -440,6 +456,37 @@ mod tests {
             (e.a - 30.0).abs() < 1.5 && (e.b - 30.0).abs() < 1.5,
             "{e:?}"
         );
+    }
+
+    #[test]
+    fn a_larger_filled_outline_is_judged_only_where_the_regions_own_is_off_its_centre() {
+        let ellipse = |cx: f64, cy: f64, a: f64, b: f64| EllipseParams {
+            cx,
+            cy,
+            a,
+            b,
+            theta: 0.0,
+        };
+        let filled = ellipse(320.0, 240.0, 144.0, 72.0);
+        // The scene let in around the disc: larger, about the same centre.
+        assert!(!filled_outline_is_judged(
+            &filled,
+            &ellipse(320.0, 240.0, 126.0, 63.0)
+        ));
+        assert!(!filled_outline_is_judged(
+            &filled,
+            &ellipse(335.0, 226.0, 120.0, 60.0)
+        ));
+        // The part of the disc over dark patches: a quarter of its area, 75 px off.
+        assert!(filled_outline_is_judged(
+            &filled,
+            &ellipse(375.0, 291.0, 73.0, 43.0)
+        ));
+        // Holes filled: no larger than the region's own.
+        assert!(filled_outline_is_judged(
+            &filled,
+            &ellipse(320.0, 240.0, 150.0, 75.0)
+        ));
     }
 
     #[test]
