@@ -99,13 +99,21 @@ fn otsu_threshold(values: &[f32]) -> f32 {
 
 /// Components this large against the largest belong to the object too.
 const MAJOR_COMPONENT: f64 = 0.25;
+/// Parts of a mask this close (pixels at the working size, in x and y) are one component: a
+/// rotor over a mottled scene flickers in lobes where its blades pass over dark patches, with
+/// gaps of a few pixels where they pass over pale ones.
+const BRIDGE_PX: usize = 3;
 
-/// The 4-connected components of a mask at least [`MAJOR_COMPONENT`] the size of the largest,
-/// together, as pixel indices. An open rotor filmed in step with its blades (a 3-blade fan
-/// turning 40° a frame shows its blades in only three places) sweeps separate sectors around
-/// the axis, not one disc: together they still have the disc's centre and moments, while
-/// specks of noise stay out.
+/// The components of a mask at least [`MAJOR_COMPONENT`] the size of the largest, together,
+/// as pixel indices; parts of the mask within [`BRIDGE_PX`] of each other are one component.
+/// An open rotor filmed in step with its blades (a 3-blade fan turning 40° a frame shows its
+/// blades in only three places) sweeps separate sectors around the axis, not one disc:
+/// together they still have the disc's centre and moments, while specks of noise stay out.
+/// Over a mottled scene the swept disc's Otsu mask falls apart into lobes a few pixels apart:
+/// taken apart, a 3-blade fan's largest lobe held three quarters of the disc, its next (23 %
+/// of the largest) was dropped, and the outline came out 24 px off centre.
 fn major_components(mask: &[bool], width: usize, height: usize) -> Vec<usize> {
+    let bridged = dilated(mask, width, height, BRIDGE_PX);
     let mut label = vec![false; mask.len()];
     let mut components: Vec<Vec<usize>> = Vec::new();
     let mut stack = Vec::new();
@@ -117,7 +125,9 @@ fn major_components(mask: &[bool], width: usize, height: usize) -> Vec<usize> {
         label[start] = true;
         stack.push(start);
         while let Some(i) = stack.pop() {
-            component.push(i);
+            if mask[i] {
+                component.push(i);
+            }
             let (x, y) = (i % width, i / width);
             let neighbours = [
                 (x > 0).then(|| i - 1),
@@ -126,7 +136,7 @@ fn major_components(mask: &[bool], width: usize, height: usize) -> Vec<usize> {
                 (y + 1 < height).then(|| i + width),
             ];
             for n in neighbours.into_iter().flatten() {
-                if mask[n] && !label[n] {
+                if bridged[n] && !label[n] {
                     label[n] = true;
                     stack.push(n);
                 }
@@ -140,6 +150,24 @@ fn major_components(mask: &[bool], width: usize, height: usize) -> Vec<usize> {
         .filter(|c| c.len() as f64 >= MAJOR_COMPONENT * largest as f64)
         .flatten()
         .collect()
+}
+
+/// `mask` grown by `reach` pixels in x and y (a square), rows first, then columns.
+fn dilated(mask: &[bool], width: usize, height: usize, reach: usize) -> Vec<bool> {
+    let grow = |values: &[bool], stride: usize, len: usize, lines: usize, step: usize| {
+        let mut out = vec![false; values.len()];
+        for line in 0..lines {
+            let at = |k: usize| line * step + k * stride;
+            for k in (0..len).filter(|&k| values[at(k)]) {
+                for j in k.saturating_sub(reach)..=(k + reach).min(len - 1) {
+                    out[at(j)] = true;
+                }
+            }
+        }
+        out
+    };
+    let rows = grow(mask, 1, width, height, width);
+    grow(&rows, width, height, width, 1)
 }
 
 /// What the swept region says about the object.
@@ -490,22 +518,25 @@ mod tests {
     }
 
     #[test]
-    fn major_components_ignore_specks_and_keep_sectors() {
-        let (w, h) = (12, 12);
+    fn major_components_ignore_specks_and_keep_sectors_and_lobes() {
+        let (w, h) = (32, 32);
         let mut mask = vec![false; w * h];
-        for y in 2..6 {
-            for x in 2..6 {
-                mask[y * w + x] = true;
+        let set = |mask: &mut [bool], xs: std::ops::Range<usize>, ys: std::ops::Range<usize>| {
+            for y in ys {
+                for x in xs.clone() {
+                    mask[y * w + x] = true;
+                }
             }
-        }
-        mask[11 * w + 11] = true;
+        };
+        set(&mut mask, 2..6, 2..6);
+        set(&mut mask, 30..31, 30..31);
         assert_eq!(major_components(&mask, w, h).len(), 16);
         // A second sector of 12 pixels (three quarters of the first) belongs to the object.
-        for y in 8..11 {
-            for x in 7..11 {
-                mask[y * w + x] = true;
-            }
-        }
+        set(&mut mask, 20..24, 20..23);
         assert_eq!(major_components(&mask, w, h).len(), 28);
+        // A lobe of 2 pixels, 2 pixels off the first sector, is part of it, unlike a speck of
+        // one as far from everything.
+        set(&mut mask, 8..9, 3..5);
+        assert_eq!(major_components(&mask, w, h).len(), 30);
     }
 }
