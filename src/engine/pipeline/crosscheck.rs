@@ -3,10 +3,14 @@
 
 use super::REPEAT_TOLERANCE;
 use super::answer::Answer;
-use super::decision::Decision;
+use super::decision::{DETERMINED_FOLD_FRACTION, Decision};
 use super::series::interpolate;
 use crate::engine::similarity::RepeatPeriod;
 use crate::engine::types::{Candidate, CandidateOrigin, DecidedBy, Status};
+
+/// A repeat at least this deep is the picture come back whole: its dissimilarity is at most
+/// a fifth of the typical one.
+const WHOLE_REPEAT_DEPTH: f64 = 0.8;
 
 /// What a repeat the answer cannot explain suggests instead.
 pub(super) struct UnexplainedRepeat {
@@ -55,14 +59,15 @@ fn check_repeat(
         (Some(a), Some(b)) => (b - a).abs(),
         _ => rpm * 6.0 * repeat.seconds,
     };
-    let ratio = 360.0 / turned.max(1e-9);
-    // A repeat a few frames long is located to a fraction of a frame only.
-    let tolerance = REPEAT_TOLERANCE + 0.2 / repeat.frames;
-    let explained = explains_repeat(ratio, symmetry, tolerance);
-    tracing::debug!(ratio, explained, tolerance, "repeat cross-check");
-    if explained {
-        return None;
-    }
+    let why = match verdict(turned, repeat, symmetry) {
+        Verdict::Explained => return None,
+        Verdict::NoSymmetry => "does not explain by any symmetry".to_string(),
+        Verdict::HiddenCopies { copies, step_deg } => format!(
+            "explains only as copies {:.0}° apart, which the picture's symmetry did not show \
+             and {step_deg:.0}° per frame is too far to settle",
+            360.0 / f64::from(copies)
+        ),
+    };
     // The polar angles are in doubt here, so no slow-down taken from them: the mean speed
     // over the repeat's span.
     let whole_turn = 60.0 / repeat.seconds;
@@ -73,23 +78,65 @@ fn check_repeat(
             origin: CandidateOrigin::Repeat,
         },
         note: format!(
-            "the picture repeats every {:.3} s, which {rpm:.1} RPM does not explain by any \
-             symmetry; if that repeat is one whole turn the speed was {whole_turn:.1} RPM \
-             over {:.2}–{:.2} s",
+            "the picture repeats every {:.3} s, which {rpm:.1} RPM {why}; if that repeat is \
+             one whole turn the speed was {whole_turn:.1} RPM over {:.2}–{:.2} s",
             repeat.seconds, span.0, span.1
         ),
     })
 }
 
-/// Whether a repeat `ratio` (repeat rate over rotation rate) is, within the relative
-/// `tolerance`, some n/m turns of an object that looks the same after 1/m turn: m up to 4
-/// (or the measured symmetry), n up to 8 (the first clear repeat of a fast clip can be
-/// several turns on, where a whole frame happens to land near it).
-fn explains_repeat(ratio: f64, symmetry: u32, tolerance: f64) -> bool {
+/// How an answer that turned `turned` degrees over the repeat stands against it.
+enum Verdict {
+    Explained,
+    /// No whole number of copies over whole turns gives the repeat.
+    NoSymmetry,
+    /// Only copies the picture's symmetry did not show give it, and the answer's step is too
+    /// large a share of their fold for the frames to settle.
+    HiddenCopies {
+        copies: u32,
+        step_deg: f64,
+    },
+}
+
+fn verdict(turned: f64, repeat: &RepeatPeriod, symmetry: u32) -> Verdict {
+    let ratio = 360.0 / turned.max(1e-9);
+    // A repeat a few frames long is located to a fraction of a frame only.
+    let tolerance = REPEAT_TOLERANCE + 0.2 / repeat.frames;
+    let copies = repeat_copies(ratio, symmetry, tolerance);
+    tracing::debug!(
+        ratio,
+        ?copies,
+        tolerance,
+        depth = repeat.depth,
+        "repeat cross-check"
+    );
+    let Some(copies) = copies else {
+        return Verdict::NoSymmetry;
+    };
+    // Copies the picture's symmetry did not show, in a picture that comes back whole (a
+    // rolling shutter shears a 2-blade propeller out of its own symmetry, yet its picture
+    // repeats every half turn to within 0.2 % of its typical difference), put the answer's
+    // look-alikes a finer fold apart: it stands only if the frames settle it on that fold too
+    // (at 60°/frame of a 180° fold they do not). Arms told apart by coloured markers come
+    // back only in part (real 3-arm spinners at two thirds of a turn: 0.45–0.59).
+    let step_deg = turned / repeat.frames.max(1e-9);
+    let hidden = copies > symmetry && repeat.depth >= WHOLE_REPEAT_DEPTH;
+    if hidden && step_deg >= DETERMINED_FOLD_FRACTION * 360.0 / f64::from(copies) {
+        Verdict::HiddenCopies { copies, step_deg }
+    } else {
+        Verdict::Explained
+    }
+}
+
+/// The fewest copies `m` for which a repeat `ratio` (repeat rate over rotation rate) is,
+/// within the relative `tolerance`, some n/m turns of an object that looks the same after
+/// 1/m turn: m up to 4 (or the measured symmetry), n up to 8 (the first clear repeat of a
+/// fast clip can be several turns on, where a whole frame happens to land near it).
+fn repeat_copies(ratio: f64, symmetry: u32, tolerance: f64) -> Option<u32> {
     let folds = symmetry.max(4);
-    (1..=folds).any(|m| {
+    (1..=folds).find(|&m| {
         (1..=8).any(|n| {
-            let expected = m as f64 / n as f64;
+            let expected = f64::from(m) / f64::from(n);
             (ratio - expected).abs() <= tolerance * expected
         })
     })
@@ -103,14 +150,47 @@ mod tests {
     fn repeats_that_symmetry_and_whole_turns_explain() {
         // One turn; a third of a turn of a 3-arm spinner; two turns (a fast clip whose
         // first clear repeat comes after two); two thirds of a turn.
-        for ratio in [1.0, 3.0, 0.5, 1.5, 0.75] {
-            assert!(explains_repeat(ratio * 1.01, 1, 0.025), "{ratio}");
+        for (ratio, copies) in [(1.0, 1), (3.0, 3), (0.5, 1), (1.5, 3), (0.75, 3)] {
+            assert_eq!(
+                repeat_copies(ratio * 1.01, 1, 0.025),
+                Some(copies),
+                "{ratio}"
+            );
         }
         // A picture that repeats 20 % sooner than the measured speed allows.
-        assert!(!explains_repeat(1.2, 1, 0.025));
-        assert!(!explains_repeat(1.09, 1, 0.025));
+        assert_eq!(repeat_copies(1.2, 1, 0.025), None);
+        assert_eq!(repeat_copies(1.09, 1, 0.025), None);
         // Five-fold symmetry only counts when it was measured.
-        assert!(!explains_repeat(5.0, 1, 0.025));
-        assert!(explains_repeat(5.0, 5, 0.025));
+        assert_eq!(repeat_copies(5.0, 1, 0.025), None);
+        assert_eq!(repeat_copies(5.0, 5, 0.025), Some(5));
+    }
+
+    fn repeat(frames: f64, fps: f64) -> RepeatPeriod {
+        RepeatPeriod {
+            frames,
+            seconds: frames / fps,
+            centre_s: 0.5,
+            depth: 0.99,
+        }
+    }
+
+    #[test]
+    fn a_repeat_showing_copies_the_symmetry_did_not_must_settle_the_answer_on_their_fold() {
+        // 1200 RPM at 120 fps, read 1-fold: 60°/frame. A picture repeating every 3 frames
+        // (180°) shows two copies, 180° apart, and 60°/frame is a third of that fold: the
+        // frames no longer settle it, and the repeat as one whole turn (2400 RPM) is offered.
+        let unexplained = check_repeat(1200.0, &repeat(3.0, 120.0), &[], 1)
+            .expect("a repeat the answer does not settle");
+        assert!((unexplained.candidate.rpm - 2400.0).abs() < 1e-6);
+        // 300 RPM at 120 fps: 15°/frame, well inside the 180° fold: it stands.
+        assert!(check_repeat(300.0, &repeat(12.0, 120.0), &[], 1).is_none());
+        // Copies the symmetry knew of stand as before, and so do copies that come back only
+        // in part (arms told apart by colour).
+        assert!(check_repeat(1200.0, &repeat(3.0, 120.0), &[], 2).is_none());
+        let partial = RepeatPeriod {
+            depth: 0.5,
+            ..repeat(3.0, 120.0)
+        };
+        assert!(check_repeat(1200.0, &partial, &[], 1).is_none());
     }
 }

@@ -27,7 +27,7 @@ use crate::engine::types::{
 /// it turns exactly twice as far, and the two give the same frames: a 4-blade fan at 60°/frame
 /// (past its 45° limit) shows 30°/frame backwards, just as a 2-blade propeller at 60°/frame
 /// (inside its limit) shows itself, so neither is settled; the slower stays first.
-const DETERMINED_FOLD_FRACTION: f64 = 0.32;
+pub(super) const DETERMINED_FOLD_FRACTION: f64 = 0.32;
 /// Hypotheses this close in score to the best are weighed as its possible look-alikes when
 /// the symmetry is read from their spacing: following a turned copy from a rougher start
 /// scores a little lower.
