@@ -136,7 +136,9 @@ fn precise_cases() -> Vec<(&'static str, SynthSpec)> {
                 ..base(75.0)
             },
         ),
-        ("600 rpm (120°/frame)", base(600.0)),
+        // 108°/frame, 0.3 of a turn: at a third the mirror speed turns exactly twice as far
+        // the other way and the frames no longer settle it (see the thin propeller).
+        ("540 rpm (108°/frame)", base(540.0)),
         (
             "off-centre, 150 rpm",
             SynthSpec {
