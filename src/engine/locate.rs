@@ -99,21 +99,41 @@ fn otsu_threshold(values: &[f32]) -> f32 {
 
 /// Components this large against the largest belong to the object too.
 const MAJOR_COMPONENT: f64 = 0.25;
-/// Parts of a mask this close (pixels at the working size, in x and y) are one component: a
-/// rotor over a mottled scene flickers in lobes where its blades pass over dark patches, with
-/// gaps of a few pixels where they pass over pale ones.
-const BRIDGE_PX: usize = 3;
+/// Smaller components this large against the largest that lie within [`BRIDGE_PX`] (pixels
+/// at the working size, in x and y) of the major ones are lobes of the object: a rotor over a
+/// mottled scene flickers in lobes where its blades pass over dark patches, with gaps of a few
+/// pixels where they pass over pale ones. Specks (a 12-spoke wheel's shows hundreds of about
+/// 1 % each beside its spokes) stay out.
+const LOBE_COMPONENT: f64 = 0.05;
+const BRIDGE_PX: usize = 6;
 
-/// The components of a mask at least [`MAJOR_COMPONENT`] the size of the largest, together,
-/// as pixel indices; parts of the mask within [`BRIDGE_PX`] of each other are one component.
-/// An open rotor filmed in step with its blades (a 3-blade fan turning 40° a frame shows its
-/// blades in only three places) sweeps separate sectors around the axis, not one disc:
-/// together they still have the disc's centre and moments, while specks of noise stay out.
-/// Over a mottled scene the swept disc's Otsu mask falls apart into lobes a few pixels apart:
-/// taken apart, a 3-blade fan's largest lobe held three quarters of the disc, its next (23 %
-/// of the largest) was dropped, and the outline came out 24 px off centre.
+/// The 4-connected components of a mask at least [`MAJOR_COMPONENT`] the size of the largest,
+/// and the lobes beside them (see [`LOBE_COMPONENT`]), together, as pixel indices. An open
+/// rotor filmed in step with its blades (a 3-blade fan turning 40° a frame shows its blades in
+/// only three places) sweeps separate sectors around the axis, not one disc: together they
+/// still have the disc's centre and moments, while specks of noise stay out. Over a mottled
+/// scene the swept disc's Otsu mask falls apart into lobes: without them, a 3-blade fan's
+/// largest lobe held three quarters of the disc, its next (23 % of the largest) was dropped,
+/// and the outline came out 24 px off centre.
 fn major_components(mask: &[bool], width: usize, height: usize) -> Vec<usize> {
-    let bridged = dilated(mask, width, height, BRIDGE_PX);
+    let components = components(mask, width, height);
+    let largest = components.iter().map(Vec::len).max().unwrap_or(0) as f64;
+    let (major, rest): (Vec<Vec<usize>>, Vec<Vec<usize>>) = components
+        .into_iter()
+        .partition(|c| c.len() as f64 >= MAJOR_COMPONENT * largest);
+    let mut region: Vec<usize> = major.into_iter().flatten().collect();
+    let mut near = vec![false; mask.len()];
+    region.iter().for_each(|&i| near[i] = true);
+    let near = dilated(&near, width, height, BRIDGE_PX);
+    let lobes = rest
+        .into_iter()
+        .filter(|c| c.len() as f64 >= LOBE_COMPONENT * largest && c.iter().any(|&i| near[i]));
+    region.extend(lobes.flatten());
+    region
+}
+
+/// The 4-connected components of a mask, as pixel indices.
+fn components(mask: &[bool], width: usize, height: usize) -> Vec<Vec<usize>> {
     let mut label = vec![false; mask.len()];
     let mut components: Vec<Vec<usize>> = Vec::new();
     let mut stack = Vec::new();
@@ -125,9 +145,7 @@ fn major_components(mask: &[bool], width: usize, height: usize) -> Vec<usize> {
         label[start] = true;
         stack.push(start);
         while let Some(i) = stack.pop() {
-            if mask[i] {
-                component.push(i);
-            }
+            component.push(i);
             let (x, y) = (i % width, i / width);
             let neighbours = [
                 (x > 0).then(|| i - 1),
@@ -136,7 +154,7 @@ fn major_components(mask: &[bool], width: usize, height: usize) -> Vec<usize> {
                 (y + 1 < height).then(|| i + width),
             ];
             for n in neighbours.into_iter().flatten() {
-                if bridged[n] && !label[n] {
+                if mask[n] && !label[n] {
                     label[n] = true;
                     stack.push(n);
                 }
@@ -144,12 +162,7 @@ fn major_components(mask: &[bool], width: usize, height: usize) -> Vec<usize> {
         }
         components.push(component);
     }
-    let largest = components.iter().map(Vec::len).max().unwrap_or(0);
     components
-        .into_iter()
-        .filter(|c| c.len() as f64 >= MAJOR_COMPONENT * largest as f64)
-        .flatten()
-        .collect()
 }
 
 /// `mask` grown by `reach` pixels in x and y (a square), rows first, then columns.
@@ -528,15 +541,17 @@ mod tests {
                 }
             }
         };
-        set(&mut mask, 2..6, 2..6);
+        set(&mut mask, 2..10, 2..10);
         set(&mut mask, 30..31, 30..31);
-        assert_eq!(major_components(&mask, w, h).len(), 16);
-        // A second sector of 12 pixels (three quarters of the first) belongs to the object.
-        set(&mut mask, 20..24, 20..23);
-        assert_eq!(major_components(&mask, w, h).len(), 28);
-        // A lobe of 2 pixels, 2 pixels off the first sector, is part of it, unlike a speck of
-        // one as far from everything.
-        set(&mut mask, 8..9, 3..5);
-        assert_eq!(major_components(&mask, w, h).len(), 30);
+        assert_eq!(major_components(&mask, w, h).len(), 64);
+        // A second sector of 16 pixels (a quarter of the first) belongs to the object.
+        set(&mut mask, 20..24, 20..24);
+        assert_eq!(major_components(&mask, w, h).len(), 80);
+        // A lobe of 4 pixels, 2 pixels off the first sector, is part of it; a speck of 2 as
+        // close is not, nor one as far from everything.
+        set(&mut mask, 12..13, 3..7);
+        assert_eq!(major_components(&mask, w, h).len(), 84);
+        set(&mut mask, 2..4, 12..13);
+        assert_eq!(major_components(&mask, w, h).len(), 84);
     }
 }
