@@ -19,9 +19,12 @@ pub(super) struct UnexplainedRepeat {
     pub note: String,
 }
 
-/// An `ok` answer judged against the repeat: `None` when it explains it, or when a hint or
-/// the blur picked the answer off the ladder (every rung gives the same pictures, so their
-/// repeat cannot judge it).
+/// An answer judged against the repeat: `None` when it explains it (for an ambiguous answer,
+/// when any candidate does), or when a hint or the blur picked the answer off the ladder
+/// (every rung gives the same pictures, so their repeat cannot judge it). An ambiguous
+/// answer whose candidates all miss the repeat gains its whole turn: a sheared propeller
+/// followed on a wrong geometry listed 720 RPM and its look-alikes, while its picture
+/// repeated every 3 frames at 120 fps, one turn at 2400 RPM, the truth.
 pub(super) fn judge_answer(
     answer: &Answer,
     decision: &Decision,
@@ -33,10 +36,22 @@ pub(super) fn judge_answer(
         decision.decided_by,
         Some(DecidedBy::ExpectedRpm | DecidedBy::MotionBlur)
     );
-    if answer.status != Status::Ok || picked_off_the_frames {
+    if picked_off_the_frames {
         return None;
     }
-    check_repeat(answer.rpm?, repeat, angle_series, symmetry)
+    let unexplained = check_repeat(answer.rpm?, repeat, angle_series, symmetry);
+    match answer.status {
+        Status::Ok => unexplained,
+        // The angle series is the first candidate's: the others are judged by their speed.
+        Status::Ambiguous => unexplained.filter(|_| {
+            answer
+                .candidates
+                .iter()
+                .skip(1)
+                .all(|c| check_repeat(c.rpm, repeat, &[], symmetry).is_some())
+        }),
+        Status::Failed => None,
+    }
 }
 
 /// `None` when `rpm` (with the angle series that produced it) explains the repeat.
