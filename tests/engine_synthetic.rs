@@ -42,6 +42,25 @@ fn assert_truth_among_candidates(m: &Measurement, truth: f64) {
     );
 }
 
+/// With an expected range `(lo, hi)` that holds one candidate, the answer is `ok` at `rpm`
+/// (to the relative `tolerance`), decided by the range.
+fn assert_range_settles(spec: &SynthSpec, (lo, hi): (f64, f64), rpm: f64, tolerance: f64) {
+    let hinted = measure(
+        spec,
+        &MeasureOptions {
+            expected_rpm: Some(RpmRange::new(lo, hi).unwrap()),
+            ..MeasureOptions::default()
+        },
+    );
+    assert_eq!(hinted.status, Status::Ok, "{hinted:?}");
+    assert_eq!(
+        hinted.decided_by,
+        Some(DecidedBy::ExpectedRpm),
+        "{hinted:?}"
+    );
+    assert!(relative_error(&hinted, rpm) < tolerance, "{hinted:?}");
+}
+
 /// Where the candidate at `rpm` (to within 1 RPM) stands among the candidates, best first.
 fn rank(m: &Measurement, rpm: f64) -> Option<usize> {
     m.candidates.iter().position(|c| (c.rpm - rpm).abs() < 1.0)
@@ -318,16 +337,7 @@ fn a_symmetric_object_near_its_sampling_limit_is_ambiguous_until_a_hint_decides(
     assert_truth_among_candidates(&m, truth);
     assert_truth_among_candidates(&m, 350.0);
     // A range that holds only the truth decides.
-    let hinted = measure(
-        &spec,
-        &MeasureOptions {
-            expected_rpm: Some(RpmRange::new(200.0, 300.0).unwrap()),
-            ..MeasureOptions::default()
-        },
-    );
-    assert_eq!(hinted.status, Status::Ok, "{hinted:?}");
-    assert_eq!(hinted.decided_by, Some(DecidedBy::ExpectedRpm));
-    assert!(relative_error(&hinted, truth) < 0.001, "{hinted:?}");
+    assert_range_settles(&spec, (200.0, 300.0), truth, 0.001);
     // A range far past the sampling limit picks the alias it holds, never fails.
     let fast = measure(
         &spec,
@@ -533,16 +543,7 @@ fn a_thin_propeller_at_a_high_frame_rate_is_measured() {
     assert!(m.flags.contains(&Flag::Aliased), "{:?}", m.flags);
     assert!(relative_error(&m, 2400.0) < 0.002, "{m:?}");
     assert_eq!(rank(&m, 4800.0), Some(1), "{:?}", m.candidates);
-    let hinted = measure(
-        &spec,
-        &MeasureOptions {
-            expected_rpm: Some(RpmRange::new(1000.0, 4000.0).unwrap()),
-            ..MeasureOptions::default()
-        },
-    );
-    assert_eq!(hinted.status, Status::Ok, "{hinted:?}");
-    assert_eq!(hinted.decided_by, Some(DecidedBy::ExpectedRpm));
-    assert!(relative_error(&hinted, 2400.0) < 0.002, "{hinted:?}");
+    assert_range_settles(&spec, (1000.0, 4000.0), 2400.0, 0.002);
 }
 
 #[test]
@@ -721,14 +722,7 @@ fn half_a_fold_a_frame_is_one_speed_either_way_and_a_range_holding_it_settles_it
             assert!((a.rpm - b.rpm).abs() > 0.01, "{:?}", m.candidates);
         }
     }
-    let hinted = MeasureOptions {
-        expected_rpm: Some(RpmRange::new(270.0, 330.0).unwrap()),
-        ..MeasureOptions::default()
-    };
-    let m = measure(&spec, &hinted);
-    assert_eq!(m.status, Status::Ok, "{m:?}");
-    assert_eq!(m.decided_by, Some(DecidedBy::ExpectedRpm), "{m:?}");
-    assert!(relative_error(&m, 300.0) < 0.01, "{m:?}");
+    assert_range_settles(&spec, (270.0, 330.0), 300.0, 0.01);
 }
 
 #[test]
