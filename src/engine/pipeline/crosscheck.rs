@@ -44,11 +44,10 @@ pub(super) fn judge_answer(
         Status::Ok => unexplained,
         // The angle series is the first candidate's: the others are judged by their speed.
         Status::Ambiguous => unexplained.filter(|_| {
-            answer
-                .candidates
-                .iter()
-                .skip(1)
-                .all(|c| check_repeat(c.rpm, repeat, &[], symmetry).is_some())
+            answer.candidates.iter().skip(1).all(|c| {
+                let turned = c.rpm * 6.0 * repeat.seconds;
+                !matches!(verdict(turned, repeat, symmetry), Verdict::Explained)
+            })
         }),
         Status::Failed => None,
     }
