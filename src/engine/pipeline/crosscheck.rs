@@ -11,6 +11,8 @@ use crate::engine::types::{Candidate, CandidateOrigin, DecidedBy, Status};
 /// A repeat at least this deep is the picture come back whole: its dissimilarity is at most
 /// a fifth of the typical one.
 const WHOLE_REPEAT_DEPTH: f64 = 0.8;
+/// Most copies a whole repeat can show (as many as the symmetry is judged for).
+const MAX_WHOLE_COPIES: u32 = 8;
 
 /// What a repeat the answer cannot explain suggests instead.
 pub(super) struct UnexplainedRepeat {
@@ -116,7 +118,8 @@ fn verdict(turned: f64, repeat: &RepeatPeriod, symmetry: u32) -> Verdict {
     let ratio = 360.0 / turned.max(1e-9);
     // A repeat a few frames long is located to a fraction of a frame only.
     let tolerance = REPEAT_TOLERANCE + 0.2 / repeat.frames;
-    let copies = repeat_copies(ratio, symmetry, tolerance);
+    let whole = repeat.depth >= WHOLE_REPEAT_DEPTH;
+    let copies = repeat_copies(ratio, symmetry, tolerance, whole);
     tracing::debug!(
         ratio,
         ?copies,
@@ -134,7 +137,7 @@ fn verdict(turned: f64, repeat: &RepeatPeriod, symmetry: u32) -> Verdict {
     // (at 60°/frame of a 180° fold they do not). Arms told apart by coloured markers come
     // back only in part (real 3-arm spinners at two thirds of a turn: 0.45–0.59).
     let step_deg = turned / repeat.frames.max(1e-9);
-    let hidden = copies > symmetry && repeat.depth >= WHOLE_REPEAT_DEPTH;
+    let hidden = copies > symmetry && whole;
     if hidden && step_deg >= DETERMINED_FOLD_FRACTION * 360.0 / f64::from(copies) {
         Verdict::HiddenCopies { copies, step_deg }
     } else {
@@ -145,15 +148,20 @@ fn verdict(turned: f64, repeat: &RepeatPeriod, symmetry: u32) -> Verdict {
 /// The fewest copies `m` for which a repeat `ratio` (repeat rate over rotation rate) is,
 /// within the relative `tolerance`, some n/m turns of an object that looks the same after
 /// 1/m turn: m up to 4 (or the measured symmetry), n up to 8 (the first clear repeat of a
-/// fast clip can be several turns on, where a whole frame happens to land near it).
-fn repeat_copies(ratio: f64, symmetry: u32, tolerance: f64) -> Option<u32> {
+/// fast clip can be several turns on, where a whole frame happens to land near it). A
+/// picture that comes back `whole` after exactly 1/m turn also shows m copies up to
+/// [`MAX_WHOLE_COPIES`]: a slow 6-blade fan at 240 fps over a mottled wall read 1-fold (each
+/// blade's edges take the contrast of what lies behind them), yet came back every sixth of
+/// its measured turn, 0.83 deep.
+fn repeat_copies(ratio: f64, symmetry: u32, tolerance: f64, whole: bool) -> Option<u32> {
     let folds = symmetry.max(4);
-    (1..=folds).find(|&m| {
-        (1..=8).any(|n| {
-            let expected = f64::from(m) / f64::from(n);
-            (ratio - expected).abs() <= tolerance * expected
+    let near = |expected: f64| (ratio - expected).abs() <= tolerance * expected;
+    (1..=folds)
+        .find(|&m| (1..=8).any(|n| near(f64::from(m) / f64::from(n))))
+        .or_else(|| {
+            let more = folds + 1..=MAX_WHOLE_COPIES;
+            more.filter(|_| whole).find(|&m| near(f64::from(m)))
         })
-    })
 }
 
 #[cfg(test)]
@@ -166,17 +174,23 @@ mod tests {
         // first clear repeat comes after two); two thirds of a turn.
         for (ratio, copies) in [(1.0, 1), (3.0, 3), (0.5, 1), (1.5, 3), (0.75, 3)] {
             assert_eq!(
-                repeat_copies(ratio * 1.01, 1, 0.025),
+                repeat_copies(ratio * 1.01, 1, 0.025, false),
                 Some(copies),
                 "{ratio}"
             );
         }
         // A picture that repeats 20 % sooner than the measured speed allows.
-        assert_eq!(repeat_copies(1.2, 1, 0.025), None);
-        assert_eq!(repeat_copies(1.09, 1, 0.025), None);
-        // Five-fold symmetry only counts when it was measured.
-        assert_eq!(repeat_copies(5.0, 1, 0.025), None);
-        assert_eq!(repeat_copies(5.0, 5, 0.025), Some(5));
+        assert_eq!(repeat_copies(1.2, 1, 0.025, false), None);
+        assert_eq!(repeat_copies(1.09, 1, 0.025, false), None);
+        // Five-fold symmetry only counts when it was measured, or when the picture comes
+        // back whole after exactly a fifth of a turn.
+        assert_eq!(repeat_copies(5.0, 1, 0.025, false), None);
+        assert_eq!(repeat_copies(5.0, 5, 0.025, false), Some(5));
+        assert_eq!(repeat_copies(5.0 * 1.01, 1, 0.025, true), Some(5));
+        assert_eq!(repeat_copies(6.0 * 0.99, 1, 0.025, true), Some(6));
+        // Not as several folds, nor past eight copies.
+        assert_eq!(repeat_copies(2.5, 1, 0.025, true), None);
+        assert_eq!(repeat_copies(9.0, 1, 0.025, true), None);
     }
 
     fn repeat(frames: f64, fps: f64) -> RepeatPeriod {
@@ -206,5 +220,22 @@ mod tests {
             ..repeat(3.0, 120.0)
         };
         assert!(check_repeat(1200.0, &partial, &[], 1).is_none());
+    }
+
+    #[test]
+    fn a_whole_repeat_after_one_fold_of_many_copies_explains_the_answer() {
+        // A 6-blade fan at 68 RPM, 240 fps, read 1-fold: its picture comes back whole every
+        // sixth of a turn (about 35.3 frames), and 1.7°/frame settles a 60° fold.
+        let sixth = repeat(240.0 * 60.0 / 68.0 / 6.0, 240.0);
+        assert!(check_repeat(68.0, &sixth, &[], 1).is_none());
+        // Coming back only in part, it proves no such symmetry.
+        let partial = RepeatPeriod {
+            depth: 0.5,
+            ..sixth
+        };
+        assert!(check_repeat(68.0, &partial, &[], 1).is_some());
+        // Six copies at 25°/frame (1020 RPM, the repeat 2.4 frames on) would not be settled.
+        let fast = repeat(240.0 * 60.0 / 1020.0 / 6.0, 240.0);
+        assert!(check_repeat(1020.0, &fast, &[], 1).is_some());
     }
 }
