@@ -268,7 +268,8 @@ fn the_profile_follows_a_spin_down_through_the_whole_clip_past_the_excerpt() {
 #[test]
 fn slow_motion_footage_is_measured_on_a_bounded_window_and_followed_on_fewer_frames() {
     // 240 fps, 40 RPM: 1° per frame, so the series past the window needs only every few
-    // frames; 1.5 s of clip is 360 frames, more than the window may hold.
+    // frames; 1.5 s of clip is 360 frames, more than the window may hold. Its first 64
+    // frames span 0.27 s and 64°: the speed is given over the whole 1.5 s from the series.
     let spec = SynthSpec {
         fps: 240.0,
         frames: 360,
@@ -278,17 +279,27 @@ fn slow_motion_footage_is_measured_on_a_bounded_window_and_followed_on_fewer_fra
     assert_eq!(m.status, Status::Ok, "{m:?}");
     assert!(m.diagnostics.analysed_frames <= 64);
     let window = m.diagnostics.window.unwrap();
+    assert!(window.end_s - window.start_s > 1.4, "{window:?}");
     assert!(
-        relative_error(&m, true_rpm(&spec, Some(window))) < 0.002,
+        relative_error(&m, true_rpm(&spec, Some(window))) < 0.001,
         "{:?}",
         m.rpm
+    );
+    assert!((m.candidates[0].rpm - m.rpm.unwrap()).abs() < 0.001 * 40.0);
+    assert!(
+        m.diagnostics
+            .notes
+            .iter()
+            .any(|n| n.contains("angle series")),
+        "{:?}",
+        m.diagnostics.notes
     );
     let past_window: Vec<f64> = m
         .diagnostics
         .angle_series
         .iter()
         .map(|p| p.0)
-        .filter(|t| *t > window.end_s + 0.5)
+        .filter(|t| *t > m.diagnostics.analysed_frames as f64 / spec.fps + 0.5)
         .collect();
     let spacing = (past_window.last().unwrap() - past_window[0]) / (past_window.len() - 1) as f64;
     assert!(

@@ -7,6 +7,7 @@
 //! [`OVERLAP`] differences are the previous segment's last, whose angles are known, so the new
 //! angles continue the series without a jump. The speed each segment ends at seeds the next.
 
+use super::timeline::WindowCut;
 use crate::engine::estimate::{CorrelationCache, follow, solve_angles};
 use crate::engine::image::Frame;
 use crate::engine::polar::{PolarCorrelator, PolarSpectra};
@@ -32,6 +33,9 @@ pub(super) struct FollowOn {
     pub frame_interval: f64,
     /// The excerpt's angle series, (time s, angle deg) at each frame difference.
     pub points: Vec<(f64, f64)>,
+    /// Where the window held more frames than were measured: the series gives the speed over
+    /// all of it.
+    pub cut: Option<WindowCut>,
 }
 
 /// Follows the speed through the frames after the excerpt.
@@ -53,6 +57,7 @@ pub(super) struct Continuation {
     points: Vec<(f64, f64)>,
     /// Where the speed could no longer be followed, if it could not to the end.
     lost_at_s: Option<f64>,
+    cut: Option<WindowCut>,
 }
 
 impl Continuation {
@@ -65,6 +70,7 @@ impl Continuation {
             fold_deg,
             frame_interval,
             points,
+            cut,
         } = follow_on;
         if tail.len() < OVERLAP + 1 || points.len() < OVERLAP {
             return None;
@@ -102,6 +108,7 @@ impl Continuation {
             known,
             points: Vec::new(),
             lost_at_s: None,
+            cut,
         })
     }
 
@@ -137,6 +144,11 @@ impl Continuation {
         if self.differences.len() >= SEGMENT {
             self.solve_segment();
         }
+    }
+
+    /// Where the window held more frames than were measured.
+    pub fn cut(&self) -> Option<WindowCut> {
+        self.cut
     }
 
     /// Solves what is left; returns the series past the excerpt.

@@ -6,7 +6,7 @@ use std::time::Instant;
 use super::continuation::Continuation;
 use super::intake::Taken;
 use super::series::profile_width_s;
-use super::{diagnostics, ms};
+use super::{diagnostics, ms, window_span};
 use crate::engine::decode::ClipReading;
 use crate::engine::estimate::speed_profile;
 use crate::engine::stats::poly_fit;
@@ -22,7 +22,12 @@ pub(super) fn finish(taken: Taken, reading: ClipReading) -> Measurement {
     } = taken;
     if let Some(continuation) = continuation {
         let started = Instant::now();
-        extend_series(&mut measurement, continuation);
+        let cut = continuation.cut();
+        let lost_at_s = extend_series(&mut measurement, continuation);
+        if let Some(cut) = cut {
+            let followed = lost_at_s.is_none_or(|t| t >= cut.asked.end_s);
+            window_span::over_whole_window(&mut measurement, cut, followed);
+        }
         let total = series_ms + ms(started);
         measurement.timings_ms.insert("series".into(), total);
     }
@@ -46,8 +51,8 @@ pub(super) fn finish(taken: Taken, reading: ClipReading) -> Measurement {
 }
 
 /// The excerpt's series carried on through the rest of the clip, and the profile and speed
-/// change over all of it.
-fn extend_series(measurement: &mut Measurement, continuation: Continuation) {
+/// change over all of it; returns where the speed could no longer be followed.
+fn extend_series(measurement: &mut Measurement, continuation: Continuation) -> Option<f64> {
     let width = profile_width_s(continuation.frame_interval());
     let (points, lost_at_s) = continuation.finish();
     if let Some(t) = lost_at_s {
@@ -56,13 +61,14 @@ fn extend_series(measurement: &mut Measurement, continuation: Continuation) {
         ));
     }
     if points.is_empty() {
-        return;
+        return lost_at_s;
     }
     let series = &mut measurement.diagnostics.angle_series;
     series.extend(points);
     let (times, angles): (Vec<f64>, Vec<f64>) = series.iter().copied().unzip();
     measurement.profile = speed_profile(&times, &angles, width);
     measurement.rpm_change_per_s = rpm_change_per_s(&times, &angles);
+    lost_at_s
 }
 
 /// The mean speed change over a series, RPM per second (negative: slowing down), from the

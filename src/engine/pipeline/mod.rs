@@ -25,6 +25,7 @@ mod row_shear;
 mod series;
 mod timeline;
 mod tracks;
+mod window_span;
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -474,6 +475,7 @@ impl Engine {
             .and_then(|g| g.shear)
             .map(|shear| shear.turn_deg);
         drop(cache);
+        let (window, cut) = timeline::measured_window(&timeline, options);
         let continuation = match (geometry, answer.rate_deg_s) {
             (Some(g), Some(rate)) if options.method != Method::Tracks => Continuation::new(
                 FollowOn {
@@ -482,15 +484,20 @@ impl Engine {
                     fold_deg: polar.as_ref().map_or(360.0, |p| p.fold_deg),
                     frame_interval: timeline.frame_interval,
                     points: series.points.clone(),
+                    cut,
                 },
                 &timeline.frames,
             ),
             _ => None,
         };
+        // Without a series to carry on, the speed stays the one over the first frames.
+        if let (Some(cut), None) = (cut, &continuation) {
+            notes.push(cut.note());
+        }
         let working = Diagnostics {
             tracker: self.tracker.name(),
             analysed_frames: timeline.window.len(),
-            window: Some(timeline::measured_window(&timeline, options, &mut notes)),
+            window: Some(window),
             working_scale: 1.0,
             object_ellipse: object,
             rotation_centre,

@@ -22,6 +22,8 @@ pub(super) struct Timeline {
     pub diff_window: Range<usize>,
     /// Median time between frames, seconds.
     pub frame_interval: f64,
+    /// The window asked for (or chosen for the clip).
+    pub asked: TimeWindow,
 }
 
 impl Timeline {
@@ -36,8 +38,9 @@ impl Timeline {
         let frames = drop_repeated_frames(frames);
         let repeated = received - frames.len();
         let times: Vec<f64> = frames.iter().map(|f| f.t_s).collect();
-        let start = times.partition_point(|t| *t < window.start_s - 1e-6);
-        let end = times.partition_point(|t| *t <= window.end_s + 1e-6);
+        let asked = window;
+        let start = times.partition_point(|t| *t < asked.start_s - 1e-6);
+        let end = times.partition_point(|t| *t <= asked.end_s + 1e-6);
         let window = start..end.max(start).min(start + window_frames);
         if window.len() < MIN_FRAMES {
             return Err(EngineError::TooFewFrames {
@@ -56,6 +59,7 @@ impl Timeline {
             diff_times,
             diff_window,
             frame_interval,
+            asked,
         };
         Ok((timeline, repeated))
     }
@@ -74,37 +78,61 @@ impl Timeline {
     }
 }
 
+/// A window that held more frames than are measured at once: the speed is measured over its
+/// first frames, and the angle series carries it over the rest (see [`super::window_span`]).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct WindowCut {
+    pub asked: TimeWindow,
+    pub measured: TimeWindow,
+    pub frames: usize,
+}
+
+impl WindowCut {
+    /// What the measurement says when the speed stays the one over the first frames.
+    pub fn note(&self) -> String {
+        format!(
+            "the window {:.2}–{:.2} s holds more frames than are measured at once: the speed \
+             is measured over its first {} frames ({:.2}–{:.2} s), and the speed profile covers \
+             the rest",
+            self.asked.start_s,
+            self.asked.end_s,
+            self.frames,
+            self.measured.start_s,
+            self.measured.end_s
+        )
+    }
+}
+
 /// The window as measured: the one asked for, unless it held more frames than a window may
-/// (then the span of those measured, with a note), or the span the intake chose.
+/// (then the span of those measured, and the cut), or the span the intake chose.
 pub(super) fn measured_window(
     timeline: &Timeline,
     options: &MeasureOptions,
-    notes: &mut Vec<String>,
-) -> TimeWindow {
+) -> (TimeWindow, Option<WindowCut>) {
     let measured = TimeWindow {
         start_s: timeline.times[timeline.window.start],
         end_s: timeline.times[timeline.window.end - 1],
     };
-    let Some(asked) = options.window else {
-        return measured;
-    };
+    let asked = timeline.asked;
     let cut_short = timeline
         .times
         .get(timeline.window.end)
         .is_some_and(|t| *t <= asked.end_s + 1e-6);
-    if !cut_short {
-        return asked;
+    if cut_short {
+        let frames = timeline.window.len();
+        let cut = WindowCut {
+            asked,
+            measured,
+            frames,
+        };
+        return (measured, Some(cut));
     }
-    notes.push(format!(
-        "the window {:.2}–{:.2} s holds more frames than are measured at once: the speed is \
-         measured over its first {} frames ({:.2}–{:.2} s), and the speed profile covers the rest",
-        asked.start_s,
-        asked.end_s,
-        timeline.window.len(),
-        measured.start_s,
-        measured.end_s
-    ));
-    measured
+    let shown = if options.window.is_some() {
+        asked
+    } else {
+        measured
+    };
+    (shown, None)
 }
 
 /// A phone sometimes repeats a frame: it shows an earlier moment under a later timestamp,
