@@ -6,6 +6,7 @@ use super::answer::Answer;
 use super::decision::{DETERMINED_FOLD_FRACTION, Decision};
 use super::series::interpolate;
 use crate::engine::similarity::RepeatPeriod;
+use crate::engine::stats::wrap_deg;
 use crate::engine::types::{Candidate, CandidateOrigin, DecidedBy, Status};
 
 /// A repeat at least this deep is the picture come back whole: its dissimilarity is at most
@@ -44,10 +45,11 @@ pub(super) fn judge_answer(
     let unexplained = check_repeat(answer.rpm?, repeat, angle_series, symmetry);
     match answer.status {
         Status::Ok => unexplained,
-        // The angle series is the first candidate's: the others are judged by their speed.
+        // The angle series is the first candidate's: the others are judged by the turn they
+        // show between frames.
         Status::Ambiguous => unexplained.filter(|_| {
             answer.candidates.iter().skip(1).all(|c| {
-                let turned = c.rpm * 6.0 * repeat.seconds;
+                let turned = apparent_turn_deg(c.rpm, repeat);
                 !matches!(verdict(turned, repeat, symmetry), Verdict::Explained)
             })
         }),
@@ -99,6 +101,17 @@ fn check_repeat(
             repeat.seconds, span.0, span.1
         ),
     })
+}
+
+/// How far a speed is seen to turn over the repeat: its turn between frames as the frames
+/// show it (within half a turn either way) over the repeat's frames. The picture repeats by
+/// what the frames show, so a speed whole turns a frame faster shows the same repeat: judged
+/// by its own turn over a repeat a fraction of a frame off a whole number of frames, an alias
+/// several turns a frame up explained a repeat by chance (a fan at 289 RPM, 120 fps, misread
+/// at 272 RPM, showed a repeat its 6928 RPM alias "explained" as 8 turns).
+fn apparent_turn_deg(rpm: f64, repeat: &RepeatPeriod) -> f64 {
+    let frame_interval = repeat.seconds / repeat.frames.max(1e-9);
+    wrap_deg(rpm * 6.0 * frame_interval).abs() * repeat.frames
 }
 
 /// How an answer that turned `turned` degrees over the repeat stands against it.
@@ -220,6 +233,19 @@ mod tests {
             ..repeat(3.0, 120.0)
         };
         assert!(check_repeat(1200.0, &partial, &[], 1).is_none());
+    }
+
+    #[test]
+    fn a_speed_is_judged_against_the_repeat_by_the_turn_its_frames_show() {
+        // 30°/frame at 120 fps (600 RPM) over a repeat 12 frames long: a whole turn; so for
+        // its aliases a whole turn a frame faster or slower (7800, 6600 RPM).
+        let repeat = repeat(12.0, 120.0);
+        for rpm in [600.0, 7800.0, 6600.0] {
+            assert!(
+                (apparent_turn_deg(rpm, &repeat) - 360.0).abs() < 1e-6,
+                "{rpm}"
+            );
+        }
     }
 
     #[test]
