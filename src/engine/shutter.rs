@@ -140,17 +140,15 @@ pub fn rolling_shutter_shear(
     let slot = |frame: usize| used.partition_point(|&u| u < frame);
     let scene = static_scene(&used.iter().map(|&i| &frames[i]).collect::<Vec<_>>());
     let max_shift = (MAX_SHIFT_DEG.min(0.45 * fold_deg) * ANGLES as f64 / 360.0) as usize;
-    let mut rings = Vec::new();
-    for ring in 0..RINGS {
+    // The rings are independent: read on the shared pool.
+    let ring_indices: Vec<usize> = (0..RINGS).collect();
+    let rings: Vec<(f64, f64)> = super::parallel::map(&ring_indices, |&ring| {
         let fraction = RING_SPAN.0 + (RING_SPAN.1 - RING_SPAN.0) * ring as f64 / (RINGS - 1) as f64;
         let radius = fraction * radius_px;
-        let Some(samples) = used
+        let samples = used
             .iter()
             .map(|&i| sample_ring(&frames[i], &scene, map, radius, turns[i], readout))
-            .collect::<Option<Vec<_>>>()
-        else {
-            continue;
-        };
+            .collect::<Option<Vec<_>>>()?;
         let fits: Vec<(f64, f64)> = pairs
             .iter()
             .filter_map(|&(i, j)| {
@@ -163,8 +161,11 @@ pub fn rolling_shutter_shear(
                 )
             })
             .collect();
-        rings.extend(weighted_median(&fits).map(|u| (radius, u)));
-    }
+        weighted_median(&fits).map(|u| (radius, u))
+    })
+    .into_iter()
+    .flatten()
+    .collect();
     combine(&rings)
 }
 
