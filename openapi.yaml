@@ -957,8 +957,10 @@ components:
           description: >-
             [start_s, end_s] seconds from the first frame; end may be null (to the end). The
             measurement window; without one it is the clip's first 1.5 s. It holds at most 64
-            frames (a slow-motion clip fills them sooner). The speed profile still covers the
-            whole clip (or, with a window, the window and 4 s of context).
+            frames (a slow-motion clip fills them sooner); where those span less than 0.6 s and
+            less than a turn, an `ok` answer is the angle series' speed over the whole window
+            (see diagnostics.window and the notes). The speed profile still covers the whole
+            clip (or, with a window, the window and 4 s of context).
           items: {type: [number, 'null']}
           minItems: 2
           maxItems: 2
@@ -1155,7 +1157,10 @@ components:
             analysed_frames: {type: integer, description: Frames in the measurement window.}
             window:
               type: [object, 'null']
-              description: The measurement window, the one asked for or the one chosen.
+              description: >-
+                The span the answer's speed was measured over: the window asked for or chosen,
+                its first frames where it held more than are measured at once, or the angle
+                series' span over it where the answer was carried over the whole window.
               properties:
                 start_s: {type: number}
                 end_s: {type: number}
