@@ -64,19 +64,8 @@ fn check_repeat(
     angle_series: &[(f64, f64)],
     symmetry: u32,
 ) -> Option<UnexplainedRepeat> {
-    // The repeat spans may reach past the window, where the object has slowed: the polar
-    // angle series says how far it turned over the same span.
-    let span = (
-        repeat.centre_s - 0.5 * repeat.seconds,
-        repeat.centre_s + 0.5 * repeat.seconds,
-    );
-    let turned = match (
-        interpolate(angle_series, span.0),
-        interpolate(angle_series, span.1),
-    ) {
-        (Some(a), Some(b)) => (b - a).abs(),
-        _ => rpm * 6.0 * repeat.seconds,
-    };
+    let span = repeat_span(repeat);
+    let turned = turned_over_repeat(rpm, repeat, angle_series);
     let why = match verdict(turned, repeat, symmetry) {
         Verdict::Explained => return None,
         Verdict::NoSymmetry => "does not explain by any symmetry".to_string(),
@@ -101,6 +90,51 @@ fn check_repeat(
             repeat.seconds, span.0, span.1
         ),
     })
+}
+
+/// The copies past the measured `symmetry` that a picture coming back whole shows, where
+/// they explain `rpm` (with the angle series that produced it): the object's symmetry as its
+/// picture shows it (a slow 6-blade fan over a mottled wall read 1-fold, yet came back every
+/// sixth of its measured turn).
+pub(super) fn copies_shown(
+    rpm: f64,
+    repeat: &RepeatPeriod,
+    angle_series: &[(f64, f64)],
+    symmetry: u32,
+) -> Option<u32> {
+    let whole = repeat.depth >= WHOLE_REPEAT_DEPTH;
+    let turned = turned_over_repeat(rpm, repeat, angle_series);
+    let ratio = 360.0 / turned.max(1e-9);
+    let copies = repeat_copies(ratio, symmetry, repeat_tolerance(repeat), whole)?;
+    let explained = matches!(verdict(turned, repeat, symmetry), Verdict::Explained);
+    (whole && copies > symmetry && explained).then_some(copies)
+}
+
+/// Where the repeat was measured: from half a repeat before its centre to half after.
+fn repeat_span(repeat: &RepeatPeriod) -> (f64, f64) {
+    (
+        repeat.centre_s - 0.5 * repeat.seconds,
+        repeat.centre_s + 0.5 * repeat.seconds,
+    )
+}
+
+/// How far the answer turned over the repeat's span. The spans may reach past the window,
+/// where the object has slowed: the polar angle series says how far it turned over them.
+fn turned_over_repeat(rpm: f64, repeat: &RepeatPeriod, angle_series: &[(f64, f64)]) -> f64 {
+    let span = repeat_span(repeat);
+    match (
+        interpolate(angle_series, span.0),
+        interpolate(angle_series, span.1),
+    ) {
+        (Some(a), Some(b)) => (b - a).abs(),
+        _ => rpm * 6.0 * repeat.seconds,
+    }
+}
+
+/// The relative slack in a repeat's ratio: a repeat a few frames long is located to a
+/// fraction of a frame only.
+fn repeat_tolerance(repeat: &RepeatPeriod) -> f64 {
+    REPEAT_TOLERANCE + 0.2 / repeat.frames
 }
 
 /// How far a speed is seen to turn over the repeat: its turn between frames as the frames
@@ -129,8 +163,7 @@ enum Verdict {
 
 fn verdict(turned: f64, repeat: &RepeatPeriod, symmetry: u32) -> Verdict {
     let ratio = 360.0 / turned.max(1e-9);
-    // A repeat a few frames long is located to a fraction of a frame only.
-    let tolerance = REPEAT_TOLERANCE + 0.2 / repeat.frames;
+    let tolerance = repeat_tolerance(repeat);
     let whole = repeat.depth >= WHOLE_REPEAT_DEPTH;
     let copies = repeat_copies(ratio, symmetry, tolerance, whole);
     tracing::debug!(
@@ -254,12 +287,15 @@ mod tests {
         // sixth of a turn (about 35.3 frames), and 1.7°/frame settles a 60° fold.
         let sixth = repeat(240.0 * 60.0 / 68.0 / 6.0, 240.0);
         assert!(check_repeat(68.0, &sixth, &[], 1).is_none());
+        assert_eq!(copies_shown(68.0, &sixth, &[], 1), Some(6));
+        assert_eq!(copies_shown(68.0, &sixth, &[], 6), None);
         // Coming back only in part, it proves no such symmetry.
         let partial = RepeatPeriod {
             depth: 0.5,
             ..sixth
         };
         assert!(check_repeat(68.0, &partial, &[], 1).is_some());
+        assert_eq!(copies_shown(68.0, &partial, &[], 1), None);
         // Six copies at 25°/frame (1020 RPM, the repeat 2.4 frames on) would not be settled.
         let fast = repeat(240.0 * 60.0 / 1020.0 / 6.0, 240.0);
         assert!(check_repeat(1020.0, &fast, &[], 1).is_some());

@@ -93,7 +93,10 @@ pub(super) fn self_similarity(
 }
 
 /// The repeat as a speed: one repeat is one symmetric copy (`fold_deg`) turned.
-fn self_similarity_estimate(period: Option<&RepeatPeriod>, fold_deg: f64) -> MethodEstimate {
+pub(super) fn self_similarity_estimate(
+    period: Option<&RepeatPeriod>,
+    fold_deg: f64,
+) -> MethodEstimate {
     let Some(p) = period else {
         return no_figure(
             "self_similarity",

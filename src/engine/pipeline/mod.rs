@@ -392,7 +392,7 @@ impl Engine {
             .map(|d| d.fold_deg)
             .or(polar.as_ref().map(|p| p.fold_deg))
             .unwrap_or(360.0);
-        let method_estimates = methods::figures(&methods::Figures {
+        let mut method_estimates = methods::figures(&methods::Figures {
             tracks: tracks.as_ref().map(|t| (t.kept, t.rate)),
             plane: plane.as_ref(),
             polar_ran: options.method != Method::Tracks,
@@ -444,6 +444,25 @@ impl Engine {
             answer.status = Status::Ambiguous;
             answer.candidates.push(unexplained.candidate);
         }
+        // A symmetry the picture's repeat showed, where it explains the answer, is reported.
+        let shown = match (&period, answer.rpm) {
+            (Some(repeat), Some(rpm)) if answer.status == Status::Ok => {
+                crosscheck::copies_shown(rpm, repeat, &series.points, symmetry)
+            }
+            _ => None,
+        };
+        if let Some(copies) = shown {
+            flags.push(Flag::SymmetricObject);
+            // The repeat as a speed is then one copy turned.
+            let repeat_figure = method_estimates
+                .iter_mut()
+                .find(|m| m.method == "self_similarity");
+            if let Some(figure) = repeat_figure {
+                let fold_deg = 360.0 / f64::from(copies);
+                *figure = methods::self_similarity_estimate(period.as_ref(), fold_deg);
+            }
+        }
+        let symmetry = shown.unwrap_or(symmetry);
 
         let view_angle_deg = geometry
             .as_ref()
