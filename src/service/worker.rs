@@ -87,7 +87,15 @@ struct RunningJob {
 }
 
 impl RunningJob {
-    fn stop(&self, reason: StopReason) -> bool {
+    fn stop(&self, reason: StopReason) {
+        self.stop_announced(reason, || {});
+    }
+
+    /// Stops the measurement for `reason`; `announce` runs first, and only for the first
+    /// reason given. Run before the measurement is told, what it logs precedes the job's end:
+    /// logged after, a cancel's line could follow the canceled job's store (the scale-out test
+    /// read the log as soon as the job showed canceled, and missed it).
+    fn stop_announced(&self, reason: StopReason, announce: impl FnOnce()) {
         let first = self
             .reason
             .compare_exchange(
@@ -97,8 +105,10 @@ impl RunningJob {
                 Ordering::SeqCst,
             )
             .is_ok();
+        if first {
+            announce();
+        }
         self.cancel.store(true, Ordering::SeqCst);
-        first
     }
 
     fn reason(&self) -> StopReason {
@@ -710,9 +720,9 @@ fn enforce_deadlines(context: &WorkerContext, now: Instant) {
         if now < job.deadline {
             continue;
         }
-        if job.stop(StopReason::TimedOut) {
+        job.stop_announced(StopReason::TimedOut, || {
             tracing::warn!(job_id = %id, "time limit reached; stopping the measurement");
-        }
+        });
         let attempt = job.attempt.load(Ordering::SeqCst);
         if job.reason() != StopReason::ShuttingDown
             && attempt > 0
@@ -775,15 +785,15 @@ fn renew_leases(context: &WorkerContext) {
             Ok(Lease::Held {
                 cancel_requested: true,
             }) => {
-                if job.stop(StopReason::Canceled) {
+                job.stop_announced(StopReason::Canceled, || {
                     tracing::info!(job_id = %id, "cancel requested; stopping the measurement");
-                }
+                });
             }
             Ok(Lease::Held { .. }) => {}
             Ok(Lease::Lost) => {
-                if job.stop(StopReason::LeaseLost) {
+                job.stop_announced(StopReason::LeaseLost, || {
                     tracing::warn!(job_id = %id, "the job's lease was lost; stopping");
-                }
+                });
             }
             Err(error) => tracing::warn!(job_id = %id, %error, "could not renew a job's lease"),
         }
