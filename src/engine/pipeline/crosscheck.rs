@@ -50,7 +50,7 @@ pub(super) fn judge_answer(
         Status::Ambiguous => unexplained.filter(|_| {
             answer.candidates.iter().skip(1).all(|c| {
                 let turned = apparent_turn_deg(c.rpm, repeat);
-                !matches!(verdict(turned, repeat, symmetry), Verdict::Explained)
+                !matches!(verdict(turned, repeat, symmetry), Verdict::Explained { .. })
             })
         }),
         Status::Failed => None,
@@ -67,7 +67,7 @@ fn check_repeat(
     let span = repeat_span(repeat);
     let turned = turned_over_repeat(rpm, repeat, angle_series);
     let why = match verdict(turned, repeat, symmetry) {
-        Verdict::Explained => return None,
+        Verdict::Explained { .. } => return None,
         Verdict::NoSymmetry => "does not explain by any symmetry".to_string(),
         Verdict::HiddenCopies { copies, step_deg } => format!(
             "explains only as copies {:.0}° apart, which the picture's symmetry did not show \
@@ -102,12 +102,15 @@ pub(super) fn copies_shown(
     angle_series: &[(f64, f64)],
     symmetry: u32,
 ) -> Option<u32> {
-    let whole = repeat.depth >= WHOLE_REPEAT_DEPTH;
     let turned = turned_over_repeat(rpm, repeat, angle_series);
-    let ratio = 360.0 / turned.max(1e-9);
-    let copies = repeat_copies(ratio, symmetry, repeat_tolerance(repeat), whole)?;
-    let explained = matches!(verdict(turned, repeat, symmetry), Verdict::Explained);
-    (whole && copies > symmetry && explained).then_some(copies)
+    match verdict(turned, repeat, symmetry) {
+        Verdict::Explained { copies }
+            if copies > symmetry && repeat.depth >= WHOLE_REPEAT_DEPTH =>
+        {
+            Some(copies)
+        }
+        _ => None,
+    }
 }
 
 /// Where the repeat was measured: from half a repeat before its centre to half after.
@@ -150,15 +153,13 @@ fn apparent_turn_deg(rpm: f64, repeat: &RepeatPeriod) -> f64 {
 
 /// How an answer that turned `turned` degrees over the repeat stands against it.
 enum Verdict {
-    Explained,
+    /// As so many copies over whole turns.
+    Explained { copies: u32 },
     /// No whole number of copies over whole turns gives the repeat.
     NoSymmetry,
     /// Only copies the picture's symmetry did not show give it, and the answer's step is too
     /// large a share of their fold for the frames to settle.
-    HiddenCopies {
-        copies: u32,
-        step_deg: f64,
-    },
+    HiddenCopies { copies: u32, step_deg: f64 },
 }
 
 fn verdict(turned: f64, repeat: &RepeatPeriod, symmetry: u32) -> Verdict {
@@ -187,7 +188,7 @@ fn verdict(turned: f64, repeat: &RepeatPeriod, symmetry: u32) -> Verdict {
     if hidden && step_deg >= DETERMINED_FOLD_FRACTION * 360.0 / f64::from(copies) {
         Verdict::HiddenCopies { copies, step_deg }
     } else {
-        Verdict::Explained
+        Verdict::Explained { copies }
     }
 }
 
