@@ -6,7 +6,7 @@
 use nalgebra::Matrix2;
 use rayon::prelude::*;
 
-use super::fit::normalise_orientation;
+use super::fit::{fit_ellipse, normalise_orientation};
 use super::image::{Frame, Plane};
 use super::radial_lines;
 use super::rectify::Rectification;
@@ -196,6 +196,9 @@ pub struct SweptRegion {
     /// The region found again at a lower threshold with its holes filled, a further outline
     /// for the frames to judge (see [`filled_ellipse`]).
     pub filled: Option<EllipseParams>,
+    /// The ellipse fitted to the region's rim, a further outline for the frames to judge (see
+    /// [`rim_ellipse`]).
+    pub rim: Option<EllipseParams>,
     /// Mean temporal spread inside the region over the mean outside (texture/motion contrast).
     pub contrast: f64,
 }
@@ -225,6 +228,10 @@ pub fn swept_region(frames: &[Frame]) -> Option<SweptRegion> {
         Some((ellipse, _)) if fill >= THIN_LINES_FILL => (Some(ellipse), None),
         lines => (None, lines),
     };
+    let rim = (lines.is_none() && tips.is_none() && fill < PATCHY_FILL)
+        .then(|| rim_ellipse(&trimmed, w, &moments))
+        .flatten();
+    tracing::debug!(?rim, "swept region's rim");
     let (ellipse, region) = lines.unwrap_or((moments, trimmed));
     let inside: f64 =
         region.iter().map(|&i| spread.data[i] as f64).sum::<f64>() / region.len() as f64;
@@ -237,8 +244,59 @@ pub fn swept_region(frames: &[Frame]) -> Option<SweptRegion> {
         tips,
         filled: filled_ellipse(&spread, threshold)
             .filter(|f| filled_outline_is_judged(f, &ellipse)),
+        rim,
         contrast: inside / outside.max(1e-6),
     })
+}
+
+/// Below this share of its ellipse's area covered, a solid swept region is patchy and its rim
+/// is offered as a further outline: the moments then weigh each patch by how strongly it
+/// flickered (bladed rotors over a mottled scene cover 0.4–0.84), while a region that covers
+/// most of its ellipse has its moments for its shape, and its outermost pixels are the more
+/// easily a hand's or a shadow's (the real spinner, card and pack clips cover 0.85–1.02).
+const PATCHY_FILL: f64 = 0.8;
+/// Angular bins of [`rim_ellipse`], about the moments' centre in their rectified plane.
+const RIM_BINS: usize = 96;
+/// A bin's outermost pixel is on the rim where it lies within this share of the bins'
+/// median reach; nearer in, the rim there flickered too faintly to pass the threshold.
+const RIM_SPREAD: f64 = 0.06;
+
+/// The ellipse through a region's rim: the outermost pixel of each angular bin about the
+/// moments' centre, half a pixel further out (its edge), fitted by least squares. The blade
+/// tips of a fan sweep a circle whatever the scene behind them, while the region's moments
+/// weigh every patch by how strongly it flickered: a 2-blade fan at 30° over a mottled scene
+/// came out 2.9° off in orientation and 1 % too round by its moments, which bent the angle
+/// it turned per frame by 1.4 %. `None` where too little of the rim is found.
+fn rim_ellipse(region: &[usize], width: usize, moments: &EllipseParams) -> Option<EllipseParams> {
+    let rect = Rectification::from_ellipse(moments);
+    let mut outermost = [(0.0f64, (0.0f64, 0.0f64)); RIM_BINS];
+    for &i in region {
+        let (x, y) = ((i % width) as f64, (i / width) as f64);
+        let (u, v) = rect.to_plane(x, y);
+        let turn = v.atan2(u) / std::f64::consts::TAU + 0.5;
+        let bin = ((turn * RIM_BINS as f64) as usize).min(RIM_BINS - 1);
+        let reach = u.hypot(v);
+        if reach > outermost[bin].0 {
+            outermost[bin] = (reach, (x, y));
+        }
+    }
+    let reaches: Vec<f64> = outermost.iter().map(|o| o.0).collect();
+    let median = quantile(&reaches, 0.5)?;
+    let rim: Vec<(f64, f64)> = outermost
+        .iter()
+        .filter(|(reach, _)| (reach / median - 1.0).abs() < RIM_SPREAD)
+        .map(|&(_, (x, y))| {
+            let (dx, dy) = (x - moments.cx, y - moments.cy);
+            let out = 0.5 / dx.hypot(dy).max(1.0);
+            (x + dx * out, y + dy * out)
+        })
+        .collect();
+    if rim.len() * 2 < RIM_BINS {
+        return None;
+    }
+    let fitted = fit_ellipse(&rim)?;
+    let offset = (fitted.cx - moments.cx).hypot(fitted.cy - moments.cy);
+    (offset < 0.1 * moments.b).then_some(fitted)
 }
 
 /// Whether the filled region's outline is offered beside the region's own: where it is no
@@ -441,6 +499,46 @@ mod tests {
             "{e:?}"
         );
         assert!((e.theta - 0.5).abs() < 0.01);
+    }
+
+    #[test]
+    fn the_rim_of_a_patchy_region_is_its_outline_where_its_moments_are_not() {
+        // A tilted disc (ratio 0.866, as at 30°) whose inside passed the threshold in patches:
+        // a wide bite of its inner half is missing on one side, and two spots of the rim.
+        let (w, h) = (240usize, 200usize);
+        let truth = EllipseParams {
+            cx: 121.0,
+            cy: 97.0,
+            a: 80.0,
+            b: 80.0 * 0.866,
+            theta: 1.2,
+        };
+        let rect = Rectification::from_ellipse(&truth);
+        let region: Vec<usize> = (0..w * h)
+            .filter(|&i| {
+                let (u, v) = rect.to_plane((i % w) as f64, (i / w) as f64);
+                let (r, angle) = (u.hypot(v), v.atan2(u));
+                let bite = r < 60.0 && (0.3..1.6).contains(&angle);
+                let rim_gap = r > 70.0 && ((2.0..2.2).contains(&angle) || angle.abs() < 0.1);
+                r <= 80.0 && !bite && !rim_gap
+            })
+            .collect();
+        // The moments come out several pixels off centre, 7° off in orientation, too round.
+        let moments = region_moments(&region, w).unwrap();
+        assert!(
+            (moments.cx - 121.0).hypot(moments.cy - 97.0) > 3.0,
+            "{moments:?}"
+        );
+        assert!((moments.theta - 1.2).abs() > 0.1, "{moments:?}");
+        assert!(moments.b / moments.a > 0.88, "{moments:?}");
+        let rim = rim_ellipse(&region, w, &moments).unwrap();
+        assert!(
+            (rim.cx - 121.0).abs() < 0.5 && (rim.cy - 97.0).abs() < 0.5,
+            "{rim:?}"
+        );
+        assert!((rim.a - 80.0).abs() < 1.0, "{rim:?}");
+        assert!((rim.b / rim.a - 0.866).abs() < 0.005, "{rim:?}");
+        assert!((rim.theta - 1.2).abs() < 0.01, "{rim:?}");
     }
 
     #[test]

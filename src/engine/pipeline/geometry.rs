@@ -261,9 +261,9 @@ fn unsheared_or_sheared(
 
 /// Candidate geometries: the swept region's (any speed, but a thick or tilted object's
 /// silhouette can be off-centre), its sectors' tips where it is sectors, its outline found
-/// again with holes filled (where parts of it flicker faintly), the trajectories'
-/// common ellipse (exact where points could
-/// be followed), and the flicker picture's most concentric one. The polar match itself
+/// again with holes filled (where parts of it flicker faintly), the ellipse through its rim
+/// (where it is patchy), the trajectories' common ellipse (exact where points could be
+/// followed), and the flicker picture's most concentric one. The polar match itself
 /// decides: a wrong centre leaves inner rings that do not enclose the axis, and the frames
 /// then agree less. Each candidate is an outline (an imaged circle) and the image of the axis.
 pub(super) fn choose_geometry(
@@ -290,6 +290,9 @@ pub(super) fn choose_geometry(
     }
     if let Some(filled) = swept.and_then(|s| s.filled) {
         candidates.push((filled, (filled.cx, filled.cy)));
+    }
+    if let Some(rim) = swept.and_then(|s| s.rim) {
+        candidates.push((rim, (rim.cx, rim.cy)));
     }
     // With many agreeing tracks the object's ellipse is the tracks' own: judge it once.
     candidates.dedup();
