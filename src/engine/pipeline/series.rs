@@ -32,11 +32,7 @@ pub(super) fn angle_series(
     let angles = solve_angles(&whole.pairs, times, all, &whole.model);
     let window_times = &times[timeline.diff_window.clone()];
     let window_angles = &angles[timeline.diff_window.clone()];
-    let fit = window_rate(window_times, window_angles).map(|(slope, _)| {
-        let t_mid = window_times.iter().sum::<f64>() / window_times.len() as f64;
-        let a_mid = window_angles.iter().sum::<f64>() / window_angles.len() as f64;
-        (a_mid - slope * t_mid, slope)
-    });
+    let fit = fitted_line(window_times, window_angles).map(|(line, _)| line);
     let width = profile_width_s(timeline.frame_interval);
     AngleSeries {
         points: times.iter().copied().zip(angles.iter().copied()).collect(),
@@ -44,6 +40,15 @@ pub(super) fn angle_series(
         profile: speed_profile(times, &angles, width),
         rpm_change_per_s: Some(whole.model.alpha * whole.model.omega.signum() / 6.0),
     }
+}
+
+/// The straight line through angles at times (the rate by [`window_rate`], through their mean
+/// point): (angle at t = 0 in deg, rate in deg/s), and the rate's standard error.
+pub(super) fn fitted_line(times: &[f64], angles: &[f64]) -> Option<((f64, f64), f64)> {
+    let (rate, error) = window_rate(times, angles)?;
+    let t_mid = times.iter().sum::<f64>() / times.len() as f64;
+    let a_mid = angles.iter().sum::<f64>() / angles.len() as f64;
+    Some(((a_mid - rate * t_mid, rate), error))
 }
 
 /// The speed profile's window: seven frames, and at least 0.4 s.

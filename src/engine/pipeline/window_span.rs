@@ -7,8 +7,8 @@
 //! fan at 81 RPM slowing by 4.9 RPM/s read 0.7 % low over its first 64 frames at 240 fps,
 //! and its mean over the first second to 0.01 % from the series.
 
+use super::series::fitted_line;
 use super::timeline::WindowCut;
-use crate::engine::estimate::window_rate;
 use crate::engine::types::{Measurement, Status, TimeWindow};
 
 /// Only a measured span shorter than this, over which the object turned less than a whole
@@ -78,16 +78,11 @@ impl SeriesRate {
             .copied()
             .filter(|(t, _)| (window.start_s..=window.end_s).contains(t))
             .unzip();
-        let (rate, error) = window_rate(&times, &angles)?;
-        let count = times.len() as f64;
-        let (t_mid, a_mid) = (
-            times.iter().sum::<f64>() / count,
-            angles.iter().sum::<f64>() / count,
-        );
+        let (line, error) = fitted_line(&times, &angles)?;
         Some(Self {
-            rate_deg_s: rate,
+            rate_deg_s: line.1,
             error_deg_s: error,
-            line: (a_mid - rate * t_mid, rate),
+            line,
             span: TimeWindow {
                 start_s: *times.first()?,
                 end_s: *times.last()?,
