@@ -475,6 +475,23 @@ mod tests {
         assert!(t > 1.0 && t < 40.0, "{t}");
     }
 
+    /// The pixels of a `w`×`h` picture kept by `keep(radius, angle)`, both in the plane that
+    /// `ellipse` images (its semi-major axis long).
+    fn pixels_of(
+        w: usize,
+        h: usize,
+        ellipse: &EllipseParams,
+        keep: impl Fn(f64, f64) -> bool,
+    ) -> Vec<usize> {
+        let rect = Rectification::from_ellipse(ellipse);
+        (0..w * h)
+            .filter(|&i| {
+                let (u, v) = rect.to_plane((i % w) as f64, (i / w) as f64);
+                keep(u.hypot(v), v.atan2(u))
+            })
+            .collect()
+    }
+
     #[test]
     fn moments_of_a_filled_tilted_ellipse() {
         let (w, h) = (200usize, 160usize);
@@ -485,13 +502,7 @@ mod tests {
             b: 30.0,
             theta: 0.5,
         };
-        let rect = Rectification::from_ellipse(&truth);
-        let region: Vec<usize> = (0..w * h)
-            .filter(|&i| {
-                let (u, v) = rect.to_plane((i % w) as f64, (i / w) as f64);
-                u.hypot(v) <= 60.0
-            })
-            .collect();
+        let region = pixels_of(w, h, &truth, |r, _| r <= 60.0);
         let e = region_moments(&region, w).unwrap();
         assert!((e.cx - 97.0).abs() < 0.1 && (e.cy - 83.0).abs() < 0.1);
         assert!(
@@ -513,16 +524,11 @@ mod tests {
             b: 80.0 * 0.866,
             theta: 1.2,
         };
-        let rect = Rectification::from_ellipse(&truth);
-        let region: Vec<usize> = (0..w * h)
-            .filter(|&i| {
-                let (u, v) = rect.to_plane((i % w) as f64, (i / w) as f64);
-                let (r, angle) = (u.hypot(v), v.atan2(u));
-                let bite = r < 60.0 && (0.3..1.6).contains(&angle);
-                let rim_gap = r > 70.0 && ((2.0..2.2).contains(&angle) || angle.abs() < 0.1);
-                r <= 80.0 && !bite && !rim_gap
-            })
-            .collect();
+        let region = pixels_of(w, h, &truth, |r, angle| {
+            let bite = r < 60.0 && (0.3..1.6).contains(&angle);
+            let rim_gap = r > 70.0 && ((2.0..2.2).contains(&angle) || angle.abs() < 0.1);
+            r <= 80.0 && !bite && !rim_gap
+        });
         // The moments come out several pixels off centre, 7° off in orientation, too round.
         let moments = region_moments(&region, w).unwrap();
         assert!(
