@@ -247,20 +247,27 @@ fn search_axis(
         let mut best_axis = start;
         let mut best = fine(best_axis);
         let mut step = grid_step / 2.0;
+        // The move that led here: its reverse is the point just left, worse by the margin.
+        let mut moved: Option<(f64, f64)> = None;
         while step > min_step {
             let improved = [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)]
                 .into_iter()
-                .map(|(dx, dy)| (best_axis.0 + dx, best_axis.1 + dy))
-                .find_map(|axis| {
+                .filter(|&(dx, dy)| moved != Some((-dx, -dy)))
+                .find_map(|(dx, dy)| {
+                    let axis = (best_axis.0 + dx, best_axis.1 + dy);
                     let value = fine(axis);
-                    (value > best + 1e-7).then_some((axis, value))
+                    (value > best + 1e-7).then_some((axis, value, (dx, dy)))
                 });
             match improved {
-                Some((axis, value)) => {
+                Some((axis, value, direction)) => {
                     best_axis = axis;
                     best = value;
+                    moved = Some(direction);
                 }
-                None => step /= 2.0,
+                None => {
+                    step /= 2.0;
+                    moved = None;
+                }
             }
         }
         (best_axis, best)
