@@ -22,28 +22,51 @@ pub(super) struct UnexplainedRepeat {
     pub note: String,
 }
 
-/// An answer judged against the repeat: `None` when it explains it (for an ambiguous answer,
-/// when any candidate does), or when a hint or the blur picked the answer off the ladder
-/// (every rung gives the same pictures, so their repeat cannot judge it). An ambiguous
-/// answer whose candidates all miss the repeat gains its whole turn: a sheared propeller
-/// followed on a wrong geometry listed 720 RPM and its look-alikes, while its picture
-/// repeated every 3 frames at 120 fps, one turn at 2400 RPM, the truth.
+/// An answer judged against the picture's repeat.
+#[derive(Default)]
+pub(super) struct RepeatJudgement {
+    /// What the repeat suggests where the answer cannot explain it.
+    pub unexplained: Option<UnexplainedRepeat>,
+    /// The copies past the measured symmetry that a picture coming back whole shows, where
+    /// they explain an `ok` answer: the object's symmetry as its picture shows it (a slow
+    /// 6-blade fan over a mottled wall read 1-fold, yet came back every sixth of its
+    /// measured turn).
+    pub copies_shown: Option<u32>,
+}
+
+/// An answer (with the angle series that produced it) judged against the repeat, its own
+/// verdict worked out once for both findings. It is unexplained unless it explains it (an
+/// ambiguous answer, when any candidate does), and never when there is no `decision` or a
+/// hint or the blur picked the answer off the ladder (every rung gives the same pictures,
+/// so their repeat cannot judge it). An ambiguous answer whose candidates all miss the
+/// repeat gains its whole turn: a sheared propeller followed on a wrong geometry listed 720
+/// RPM and its look-alikes, while its picture repeated every 3 frames at 120 fps, one turn
+/// at 2400 RPM, the truth.
 pub(super) fn judge_answer(
     answer: &Answer,
-    decision: &Decision,
+    decision: Option<&Decision>,
     repeat: &RepeatPeriod,
     angle_series: &[(f64, f64)],
     symmetry: u32,
-) -> Option<UnexplainedRepeat> {
-    let picked_off_the_frames = matches!(
-        decision.decided_by,
-        Some(DecidedBy::ExpectedRpm | DecidedBy::MotionBlur)
+) -> RepeatJudgement {
+    let Some(rpm) = answer.rpm else {
+        return RepeatJudgement::default();
+    };
+    let own = verdict(
+        turned_over_repeat(rpm, repeat, angle_series),
+        repeat,
+        symmetry,
     );
-    if picked_off_the_frames {
-        return None;
-    }
-    let unexplained = check_repeat(answer.rpm?, repeat, angle_series, symmetry);
-    match answer.status {
+    let judged_by_frames = decision.is_some_and(|d| {
+        !matches!(
+            d.decided_by,
+            Some(DecidedBy::ExpectedRpm | DecidedBy::MotionBlur)
+        )
+    });
+    let unexplained = judged_by_frames
+        .then(|| unexplained_by(rpm, &own, repeat))
+        .flatten();
+    let unexplained = match answer.status {
         Status::Ok => unexplained,
         // The angle series is the first candidate's: the others are judged by the turn they
         // show between frames.
@@ -54,30 +77,31 @@ pub(super) fn judge_answer(
             })
         }),
         Status::Failed => None,
+    };
+    let copies_shown = (answer.status == Status::Ok)
+        .then(|| copies_past(&own, repeat, symmetry))
+        .flatten();
+    RepeatJudgement {
+        unexplained,
+        copies_shown,
     }
 }
 
-/// `None` when `rpm` (with the angle series that produced it) explains the repeat.
-fn check_repeat(
-    rpm: f64,
-    repeat: &RepeatPeriod,
-    angle_series: &[(f64, f64)],
-    symmetry: u32,
-) -> Option<UnexplainedRepeat> {
-    let span = repeat_span(repeat);
-    let turned = turned_over_repeat(rpm, repeat, angle_series);
-    let why = match verdict(turned, repeat, symmetry) {
+/// `None` when `rpm`'s verdict (`own`) explains the repeat.
+fn unexplained_by(rpm: f64, own: &Verdict, repeat: &RepeatPeriod) -> Option<UnexplainedRepeat> {
+    let why = match own {
         Verdict::Explained { .. } => return None,
         Verdict::NoSymmetry => "does not explain by any symmetry".to_string(),
         Verdict::HiddenCopies { copies, step_deg } => format!(
             "explains only as copies {:.0}° apart, which the picture's symmetry did not show \
              and {step_deg:.0}° per frame is too far to settle",
-            360.0 / f64::from(copies)
+            360.0 / f64::from(*copies)
         ),
     };
     // The polar angles are in doubt here, so no slow-down taken from them: the mean speed
     // over the repeat's span.
     let whole_turn = 60.0 / repeat.seconds;
+    let span = repeat_span(repeat);
     Some(UnexplainedRepeat {
         candidate: Candidate {
             rpm: whole_turn,
@@ -92,18 +116,10 @@ fn check_repeat(
     })
 }
 
-/// The copies past the measured `symmetry` that a picture coming back whole shows, where
-/// they explain `rpm` (with the angle series that produced it): the object's symmetry as its
-/// picture shows it (a slow 6-blade fan over a mottled wall read 1-fold, yet came back every
-/// sixth of its measured turn).
-pub(super) fn copies_shown(
-    rpm: f64,
-    repeat: &RepeatPeriod,
-    angle_series: &[(f64, f64)],
-    symmetry: u32,
-) -> Option<u32> {
-    let turned = turned_over_repeat(rpm, repeat, angle_series);
-    match verdict(turned, repeat, symmetry) {
+/// The copies past the measured `symmetry` that an explaining verdict (`own`) counts, where
+/// the picture came back whole.
+fn copies_past(own: &Verdict, repeat: &RepeatPeriod, symmetry: u32) -> Option<u32> {
+    match *own {
         Verdict::Explained { copies }
             if copies > symmetry && repeat.depth >= WHOLE_REPEAT_DEPTH =>
         {
@@ -214,6 +230,36 @@ fn repeat_copies(ratio: f64, symmetry: u32, tolerance: f64, whole: bool) -> Opti
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `None` when `rpm` (with the angle series that produced it) explains the repeat.
+    fn check_repeat(
+        rpm: f64,
+        repeat: &RepeatPeriod,
+        angle_series: &[(f64, f64)],
+        symmetry: u32,
+    ) -> Option<UnexplainedRepeat> {
+        let own = verdict(
+            turned_over_repeat(rpm, repeat, angle_series),
+            repeat,
+            symmetry,
+        );
+        unexplained_by(rpm, &own, repeat)
+    }
+
+    /// The copies a whole repeat shows past `symmetry`, where they explain `rpm`.
+    fn copies_shown(
+        rpm: f64,
+        repeat: &RepeatPeriod,
+        angle_series: &[(f64, f64)],
+        symmetry: u32,
+    ) -> Option<u32> {
+        let own = verdict(
+            turned_over_repeat(rpm, repeat, angle_series),
+            repeat,
+            symmetry,
+        );
+        copies_past(&own, repeat, symmetry)
+    }
 
     #[test]
     fn repeats_that_symmetry_and_whole_turns_explain() {

@@ -435,22 +435,26 @@ impl Engine {
             .as_ref()
             .map_or(1, |p| p.symmetry_gray)
             .max((360.0 / fold_deg).round() as u32);
-        if let (Some(repeat), Some(d)) = (&period, &decision)
-            && let Some(unexplained) =
-                crosscheck::judge_answer(&answer, d, repeat, &series.points, symmetry)
-        {
+        let judged = period
+            .as_ref()
+            .map(|repeat| {
+                crosscheck::judge_answer(
+                    &answer,
+                    decision.as_ref(),
+                    repeat,
+                    &series.points,
+                    symmetry,
+                )
+            })
+            .unwrap_or_default();
+        if let Some(unexplained) = judged.unexplained {
             flags.push(Flag::MethodsDisagree);
             notes.push(unexplained.note);
             answer.status = Status::Ambiguous;
             answer.candidates.push(unexplained.candidate);
         }
         // A symmetry the picture's repeat showed, where it explains the answer, is reported.
-        let shown = match (&period, answer.rpm) {
-            (Some(repeat), Some(rpm)) if answer.status == Status::Ok => {
-                crosscheck::copies_shown(rpm, repeat, &series.points, symmetry)
-            }
-            _ => None,
-        };
+        let shown = judged.copies_shown;
         if let Some(copies) = shown {
             flags.push(Flag::SymmetricObject);
             // The repeat as a speed is then one copy turned.
