@@ -892,7 +892,8 @@ async fn a_cancel_through_one_process_stops_the_measurement_in_another() {
         202,
         "a running job's cancel is a request"
     );
-    // The worker hears of it at its next lease renewal (a third of the lease).
+    // The worker hears of it through the store: at its next lease renewal (a third of the
+    // lease), or as it starts, when the cancel came between its claim and its first renewal.
     let requested = Instant::now();
     let job = loop {
         let job = get_job(&client, &api, &id).await;

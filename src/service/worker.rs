@@ -403,6 +403,8 @@ fn run_job(context: &WorkerContext, job: JobRecord) {
     let running = context
         .board
         .register(id, job.attempts, context.job_timeout);
+    let span = tracing::info_span!("job", job_id = %id, attempt = job.attempts);
+    let _entered = span.enter();
     // A cancel that came between the claim and the registration was only stored.
     if let Ok(Lease::Held {
         cancel_requested: true,
@@ -410,10 +412,9 @@ fn run_job(context: &WorkerContext, job: JobRecord) {
         .store
         .renew_lease(id, job.attempts, context.leases.lease)
     {
+        tracing::info!("cancel requested before the measurement began");
         running.stop(StopReason::Canceled);
     }
-    let span = tracing::info_span!("job", job_id = %id, attempt = job.attempts);
-    let _entered = span.enter();
     tracing::info!(clip_bytes = job.upload_bytes, "measuring");
 
     let Some(copy) = check_out(context, &job) else {
