@@ -1212,6 +1212,13 @@ components:
                 The least arc, degrees, the object's edges are smeared over within a frame (a
                 lower bound on its turn per frame interval, read without the exposure time);
                 null when the frames cannot tell.
+            veil_depth:
+              type: [number, 'null']
+              description: >-
+                How far a bladed rotor's cover spans against its mean cover: 1 or more for
+                blades that leave the scene behind uncovered between them, less for a fan
+                blurred into a veil past its fold (whose slow apparent turn is then not
+                settled); null for an object with no symmetry or when the frames cannot tell.
             notes:
               type: array
               items: {type: string}

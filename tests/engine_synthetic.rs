@@ -706,6 +706,31 @@ fn a_fan_blurred_past_its_blades_width_over_a_sharp_background_is_not_taken_for_
 }
 
 #[test]
+fn a_fan_blurred_into_a_veil_is_not_taken_for_a_slow_one() {
+    // 2337 RPM at 30 fps: 467°/frame of a 4-blade fan looks like 17°/frame, 87 RPM, well
+    // inside its limit. The shutter, open 10.7 ms, smears each 30° blade over 150°, past the
+    // next one: every angle is partly covered all the time, a veil the busy scene shows
+    // through. It came out `ok` 87 RPM.
+    let veil = SynthSpec {
+        exposure_frac: 0.32,
+        background_cell_frac: 0.05,
+        ..rotor(plain_fan(4), 2337.0, 30.0, 60)
+    };
+    let m = measure(&veil, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    assert!(m.flags.contains(&Flag::Aliased), "{m:?}");
+    assert_truth_among_candidates(&m, 2337.0);
+    let depth = m.diagnostics.veil_depth.expect("a veil depth");
+    assert!(depth < 0.8, "{depth}");
+    // The same fan at the speed its frames show: sharp blades with the scene between them.
+    let slow = SynthSpec { rpm: 87.0, ..veil };
+    let m = measure(&slow, &MeasureOptions::default());
+    assert_ok_and_folded(&m, 87.0, 4);
+    let depth = m.diagnostics.veil_depth.expect("a veil depth");
+    assert!(depth >= 1.0, "{depth}");
+}
+
+#[test]
 fn a_picture_the_rolling_shutter_shears_past_following_is_not_answered_ok() {
     // A disc at 1080 RPM, 30 fps, read out over 20 ms: it turns 130° from the top row to the
     // bottom one, so every frame is a different spiral. Consecutive frames still match

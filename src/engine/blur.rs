@@ -74,6 +74,12 @@ pub struct RingPower {
     /// The power of what changes from frame to frame alone: the spectrum less that of the
     /// ring's mean over the frames.
     moving: Vec<f64>,
+    /// The ring's mean value over the frames and its angles.
+    pub(super) level: f64,
+    /// Each sampled frame's time and its change from the frames' mean (harmonics
+    /// 0..=ANGLES/2, scaled to the ring's values), from which what turns with the object is
+    /// read (see [`super::veil`]).
+    pub(super) changes: Vec<(f64, Vec<Complex64>)>,
 }
 
 /// The blur arc of an object `radius_px` in plane pixels, from its `rings` (see
@@ -202,6 +208,9 @@ pub fn ring_power(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Vec<RingP
                 radius_px: radius,
                 power,
                 moving,
+                level: spectra.iter().map(|s| s[0].re).sum::<f64>()
+                    / (spectra.len() * ANGLES) as f64,
+                changes: changes(&chosen, &spectra),
             })
         })
         .collect()
@@ -226,6 +235,27 @@ fn moving_power(spectra: &[Vec<Complex64>]) -> (Vec<f64>, Vec<f64>) {
     }
     fill_gaps(&mut power, &known);
     (power, moving)
+}
+
+/// Each frame's spectrum less the frames' mean, over harmonics 0..=ANGLES/2, scaled by
+/// 1/ANGLES (the inverse transform then gives the ring's values), with the frame's time.
+fn changes(frames: &[&Frame], spectra: &[Vec<Complex64>]) -> Vec<(f64, Vec<Complex64>)> {
+    let scale = 1.0 / ANGLES as f64;
+    let mean: Vec<Complex64> = (0..=ANGLES / 2)
+        .map(|m| spectra.iter().map(|s| s[m]).sum::<Complex64>() / spectra.len() as f64)
+        .collect();
+    frames
+        .iter()
+        .zip(spectra)
+        .map(|(frame, spectrum)| {
+            let change = spectrum[..=ANGLES / 2]
+                .iter()
+                .zip(&mean)
+                .map(|(x, m)| (x - m) * scale)
+                .collect();
+            (frame.t_s, change)
+        })
+        .collect()
 }
 
 /// Replaces the values not `known` by linear interpolation between the nearest known ones

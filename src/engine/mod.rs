@@ -27,6 +27,7 @@ pub mod smear;
 pub mod stats;
 pub mod track;
 pub mod types;
+pub mod veil;
 
 pub use error::EngineError;
 pub use pipeline::{Engine, JobControl};

@@ -358,6 +358,12 @@ pub struct Diagnostics {
     /// bound on its turn per frame interval, read without the exposure time.
     #[serde(default)]
     pub edge_smear_deg: Option<f64>,
+    /// How far a bladed rotor's cover spans against its mean cover: 1 or more for blades
+    /// that leave the scene behind uncovered between them, less for a fan blurred into a
+    /// veil past its fold; absent for an object with no symmetry or when the frames cannot
+    /// tell.
+    #[serde(default)]
+    pub veil_depth: Option<f64>,
     pub notes: Vec<String>,
 }
 

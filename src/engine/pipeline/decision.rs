@@ -43,6 +43,14 @@ const SAME_RUNG_DEG: f64 = 3.0;
 const SAME_SPEED_FRACTION: f64 = 5e-4;
 /// Colour must agree this much better with one of equally good hypotheses to pick it.
 const COLOUR_MARGIN: f64 = 0.15;
+/// A bladed rotor whose veil depth is below this is taken for a veil. Sharp blades, opaque
+/// or translucent, reach 1 at least (see [`crate::engine::veil`]); the reading loses some
+/// of the span to noise, to the hub and rim in its rings and to the blur a slow fan's own
+/// turn leaves (the sharp rotors of the probe clips and the case matrix read 1.12 or more,
+/// the real DGBP spinners 2.6 or more); veils read 0.25–0.71 (a 4-blade fan smeared 120°
+/// over its 90° fold, whose cover spans 0.75 of its mean, 0.84, and the frames' near limit
+/// leaves it open).
+const VEIL_DEPTH: f64 = 0.8;
 /// See [`shear_could_matter`].
 const SHEAR_FREE_STEP: f64 = 0.1;
 /// Slack on the motion-blur arc: the arc is measured to about a quarter.
@@ -65,6 +73,8 @@ pub(super) struct Decision {
     pub candidates: Vec<Candidate>,
     pub flags: Vec<Flag>,
     pub notes: Vec<String>,
+    /// The veil depth read for a symmetric object (see [`crate::engine::veil`]).
+    pub veil_depth: Option<f64>,
 }
 
 /// What the decision weighs besides the polar hypotheses.
@@ -77,6 +87,9 @@ pub(super) struct Cues<'a> {
     /// The least arc the object's edges are smeared over within a frame, degrees (see
     /// [`crate::engine::smear`]): no speed turning less per frame made the picture.
     pub edge_smear_deg: Option<f64>,
+    /// A bladed rotor's veil depth (see [`crate::engine::veil`]), read on a hypothesis's
+    /// turn for an object that looks the same every so many degrees.
+    pub veil_depth: &'a dyn Fn(&Hypothesis, f64) -> Option<f64>,
     /// The rolling shutter's shear found beyond the frames' own speed (the frames agree far
     /// better with it undone): evidence of the true turn, read before `read_shear`.
     pub far_shear: Option<Shear>,
@@ -189,6 +202,21 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
         notes.push(limit_note(past_limit, step, fold_deg, shear, cues));
     }
     let past_limit = past_limit.is_some();
+    let veil_depth = (fold_deg < 360.0)
+        .then(|| (cues.veil_depth)(chosen, fold_deg))
+        .flatten();
+    let veiled = veil_depth.is_some_and(|d| d < VEIL_DEPTH);
+    if veiled {
+        if !flags.contains(&Flag::Aliased) {
+            flags.push(Flag::Aliased);
+        }
+        notes.push(format!(
+            "the blades cover every angle all the time (their cover spans {:.2} of its mean): \
+             a fan blurred past its fold looks like this, so the frames' slow turn may be \
+             an alias of a far faster one",
+            veil_depth.unwrap_or(0.0)
+        ));
+    }
 
     // Plausibility: what the blur allows first, then the chosen hypothesis's ladder (the
     // best correlation), then the slowest.
@@ -199,7 +227,7 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
             .then(a.rate_deg_s.abs().total_cmp(&b.rate_deg_s.abs()))
     });
     merge_equal_speeds(&mut rungs);
-    let in_doubt = close_rivals || near_limit || past_limit || cues.low_texture;
+    let in_doubt = close_rivals || near_limit || past_limit || veiled || cues.low_texture;
     let decided_by = match settle(&mut rungs, cues, in_doubt) {
         Settled::By(by) => Some(by),
         Settled::Frames if fold_source == FoldSource::Hint => Some(DecidedBy::BladeCount),
@@ -228,6 +256,7 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
         candidates: rungs.iter().map(Rung::candidate).collect(),
         flags,
         notes,
+        veil_depth,
     }
 }
 
@@ -340,6 +369,7 @@ impl Decision {
             candidates: Vec::new(),
             flags,
             notes,
+            veil_depth: None,
         }
     }
 }

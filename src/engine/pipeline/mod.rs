@@ -32,7 +32,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use super::blur::{MotionBlur, motion_blur, ring_power};
+use super::blur::{MotionBlur, RingPower, motion_blur, ring_power};
 use super::decode::{self, DecodeRequest, Readout};
 use super::error::EngineError;
 use super::estimate::{ChannelAgreement, CorrelationCache, Hypothesis, solve_angles, window_rate};
@@ -47,6 +47,7 @@ use super::types::{
     ClipInfo, Diagnostics, EllipseParams, Flag, MeasureOptions, Measurement, Method, Status,
     TimeWindow,
 };
+use super::veil::{level_around, veil_depth};
 use continuation::{Continuation, FollowOn};
 use geometry::{ChosenGeometry, choose_geometry};
 use intake::Intake;
@@ -137,6 +138,9 @@ struct ObjectCues {
     blur: Option<MotionBlur>,
     /// The least blur the object's edges show (degrees), with or without the exposure time.
     edge_smear_deg: Option<f64>,
+    /// The rings both read, kept for the veil depth the decision reads once it has settled
+    /// the symmetry (see [`rotor_veil_depth`]).
+    rings: Vec<RingPower>,
 }
 
 /// Whether the object carries colour, and the motion blur worth weighing: sharp texture can
@@ -172,7 +176,24 @@ fn object_cues(
         coloured: colour::is_coloured(chroma_spread),
         blur,
         edge_smear_deg,
+        rings,
     }
+}
+
+/// The veil depth of a rotor looking the same every `fold_deg`, turned by `apparent` (see
+/// [`crate::engine::veil`]).
+fn rotor_veil_depth(
+    timeline: &Timeline,
+    geometry: &ChosenGeometry,
+    rings: &[RingPower],
+    apparent: &Hypothesis,
+    fold_deg: f64,
+) -> Option<f64> {
+    let radius = geometry.map.plane_radius(&geometry.outline);
+    let around = level_around(timeline.window_frames(), &geometry.map, radius)?;
+    let depth = veil_depth(rings, around, &apparent.model, fold_deg);
+    tracing::debug!(?depth, "veil depth");
+    depth
 }
 
 /// The answer's rate over the window (deg/s, standard error): the chosen hypothesis's angles,
@@ -365,12 +386,17 @@ impl Engine {
                     c.channel_agreement(h)
                 })
         };
+        let veil_depth = |apparent: &Hypothesis, fold_deg: f64| {
+            let g = geometry.as_ref()?;
+            rotor_veil_depth(&timeline, g, &cues.rings, apparent, fold_deg)
+        };
         let decision = polar.as_ref().map(|p| {
             let cues = decision::Cues {
                 tracks: tracks_rate,
                 frame_interval: timeline.frame_interval,
                 blur_arc_deg: cues.blur.map(|b| b.arc_deg),
                 edge_smear_deg: cues.edge_smear_deg,
+                veil_depth: &veil_depth,
                 far_shear: geometry.as_ref().and_then(|g| g.shear_cue),
                 read_shear: &read_shear,
                 coloured: cues.coloured,
@@ -538,6 +564,7 @@ impl Engine {
             view_angle_deg,
             rolling_shutter_turn_deg,
             edge_smear_deg: cues.edge_smear_deg,
+            veil_depth: decision.as_ref().and_then(|d| d.veil_depth),
             notes,
         };
         let measurement = Measurement {
