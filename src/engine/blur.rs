@@ -19,6 +19,7 @@ use rustfft::num_complex::Complex64;
 use rustfft::{Fft, FftPlanner};
 
 use super::image::Frame;
+use super::polar::ring_fraction;
 use super::rectify::PlaneMap;
 
 /// The arc the object turns while the shutter is open, read from the frames themselves.
@@ -180,9 +181,7 @@ pub fn ring_power(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Vec<RingP
     let directions = super::polar::directions(ANGLES);
     (0..RINGS)
         .filter_map(|ring| {
-            let fraction =
-                RING_SPAN.0 + (RING_SPAN.1 - RING_SPAN.0) * ring as f64 / (RINGS - 1) as f64;
-            let radius = fraction * radius_px;
+            let radius = ring_fraction(RING_SPAN, ring, RINGS) * radius_px;
             let positions: Vec<(f64, f64)> = directions
                 .iter()
                 .map(|&(sin, cos)| map.to_image(radius * cos, radius * sin))

@@ -445,13 +445,17 @@ pub fn directions(angles: usize) -> Vec<(f64, f64)> {
 
 /// Radius of ring `ring` in plane pixels: the rings are spaced evenly across `grid.ring`.
 fn ring_radius(grid: &PolarGrid, ring: usize) -> f64 {
-    let (inner, outer) = grid.ring;
-    let fraction = if grid.rings <= 1 {
+    ring_fraction(grid.ring, ring, grid.rings) * grid.radius_px
+}
+
+/// Where ring `ring` of `rings` spaced evenly across `span` (fractions of the object's
+/// radius) lies; a single ring lies at the span's outer end.
+pub fn ring_fraction((inner, outer): (f64, f64), ring: usize, rings: usize) -> f64 {
+    if rings <= 1 {
         outer
     } else {
-        inner + (outer - inner) * ring as f64 / (grid.rings - 1) as f64
-    };
-    fraction * grid.radius_px
+        inner + (outer - inner) * ring as f64 / (rings - 1) as f64
+    }
 }
 
 /// Spectra of the differences of consecutive frames (`out[i]` = frame i+1 − frame i).

@@ -21,6 +21,7 @@
 use super::decode::Readout;
 use super::estimate::RateModel;
 use super::image::{Frame, Plane};
+use super::polar::ring_fraction;
 use super::rectify::PlaneMap;
 use super::stats::{median as median_of, parabolic_peak_offset, wrap_deg};
 
@@ -143,8 +144,7 @@ pub fn rolling_shutter_shear(
     // The rings are independent: read on the shared pool.
     let ring_indices: Vec<usize> = (0..RINGS).collect();
     let rings: Vec<(f64, f64)> = super::parallel::map(&ring_indices, |&ring| {
-        let fraction = RING_SPAN.0 + (RING_SPAN.1 - RING_SPAN.0) * ring as f64 / (RINGS - 1) as f64;
-        let radius = fraction * radius_px;
+        let radius = ring_fraction(RING_SPAN, ring, RINGS) * radius_px;
         let samples = used
             .iter()
             .map(|&i| sample_ring(&frames[i], &scene, map, radius, turns[i], readout))

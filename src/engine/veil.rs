@@ -24,6 +24,7 @@ use rustfft::{Fft, FftPlanner};
 use super::blur::{ANGLES, MIN_RINGS, RingPower};
 use super::estimate::RateModel;
 use super::image::Frame;
+use super::polar::ring_fraction;
 use super::rectify::PlaneMap;
 use super::stats::{median, quantile};
 
@@ -99,11 +100,9 @@ pub fn level_around(frames: &[Frame], map: &PlaneMap, radius_px: f64) -> Option<
     let (mut sum, mut count, mut tried) = (0.0, 0usize, 0usize);
     for frame in frames.iter().step_by(step) {
         for ring in 0..AROUND_RINGS {
-            let fraction = AROUND_SPAN.0
-                + (AROUND_SPAN.1 - AROUND_SPAN.0) * ring as f64 / (AROUND_RINGS - 1) as f64;
+            let radius = ring_fraction(AROUND_SPAN, ring, AROUND_RINGS) * radius_px;
             for j in 0..AROUND_ANGLES {
                 let angle = 2.0 * PI * j as f64 / AROUND_ANGLES as f64;
-                let radius = fraction * radius_px;
                 let (x, y) = map.to_image(radius * angle.cos(), radius * angle.sin());
                 tried += 1;
                 if let Some(v) = frame.gray.sample(x, y) {

@@ -52,11 +52,7 @@ pub(super) fn judge_answer(
     let Some(rpm) = answer.rpm else {
         return RepeatJudgement::default();
     };
-    let own = verdict(
-        turned_over_repeat(rpm, repeat, angle_series),
-        repeat,
-        symmetry,
-    );
+    let own = verdict_of(rpm, repeat, angle_series, symmetry);
     let judged_by_frames = decision.is_some_and(|d| {
         !matches!(
             d.decided_by,
@@ -85,6 +81,20 @@ pub(super) fn judge_answer(
         unexplained,
         copies_shown,
     }
+}
+
+/// `rpm`'s own verdict against the repeat, with the angle series that produced it.
+fn verdict_of(
+    rpm: f64,
+    repeat: &RepeatPeriod,
+    angle_series: &[(f64, f64)],
+    symmetry: u32,
+) -> Verdict {
+    verdict(
+        turned_over_repeat(rpm, repeat, angle_series),
+        repeat,
+        symmetry,
+    )
 }
 
 /// `None` when `rpm`'s verdict (`own`) explains the repeat.
@@ -238,12 +248,11 @@ mod tests {
         angle_series: &[(f64, f64)],
         symmetry: u32,
     ) -> Option<UnexplainedRepeat> {
-        let own = verdict(
-            turned_over_repeat(rpm, repeat, angle_series),
+        unexplained_by(
+            rpm,
+            &verdict_of(rpm, repeat, angle_series, symmetry),
             repeat,
-            symmetry,
-        );
-        unexplained_by(rpm, &own, repeat)
+        )
     }
 
     /// The copies a whole repeat shows past `symmetry`, where they explain `rpm`.
@@ -253,12 +262,11 @@ mod tests {
         angle_series: &[(f64, f64)],
         symmetry: u32,
     ) -> Option<u32> {
-        let own = verdict(
-            turned_over_repeat(rpm, repeat, angle_series),
+        copies_past(
+            &verdict_of(rpm, repeat, angle_series, symmetry),
             repeat,
             symmetry,
-        );
-        copies_past(&own, repeat, symmetry)
+        )
     }
 
     #[test]

@@ -198,7 +198,6 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
     let past_limit = rungs.first().filter(|r| !r.physics_allows());
     let near_limit = step.abs() > DETERMINED_FOLD_FRACTION * fold_deg;
     if near_limit || past_limit.is_some() {
-        flags.push(Flag::Aliased);
         notes.push(limit_note(past_limit, step, fold_deg, shear, cues));
     }
     let past_limit = past_limit.is_some();
@@ -206,16 +205,15 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
         .then(|| (cues.veil_depth)(chosen, fold_deg))
         .flatten();
     let veiled = veil_depth.is_some_and(|d| d < VEIL_DEPTH);
-    if veiled {
-        if !flags.contains(&Flag::Aliased) {
-            flags.push(Flag::Aliased);
-        }
+    if let Some(depth) = veil_depth.filter(|_| veiled) {
         notes.push(format!(
-            "the blades cover every angle all the time (their cover spans {:.2} of its mean): \
-             a fan blurred past its fold looks like this, so the frames' slow turn may be \
-             an alias of a far faster one",
-            veil_depth.unwrap_or(0.0)
+            "the blades cover every angle all the time (their cover spans {depth:.2} of its \
+             mean): a fan blurred past its fold looks like this, so the frames' slow turn may \
+             be an alias of a far faster one"
         ));
+    }
+    if near_limit || past_limit || veiled {
+        flags.push(Flag::Aliased);
     }
 
     // Plausibility: what the blur allows first, then the chosen hypothesis's ladder (the
