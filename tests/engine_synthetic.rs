@@ -745,6 +745,34 @@ fn a_picture_the_rolling_shutter_shears_past_following_is_not_answered_ok() {
 }
 
 #[test]
+fn a_range_does_not_settle_a_turn_the_rolling_shutter_pulled() {
+    // The same disc at 640×480 over 90 frames: the shear pulls the frames' turn to 154° a
+    // frame (backwards, for 144°), and a range holding the truth picked the rung nearest the
+    // pulled turn, `ok` 1028 RPM (−4.8 %). Its picture comes back whole every 5 frames,
+    // which no symmetry explains at 154° a frame: no confident answer unless a right one.
+    let spec = SynthSpec {
+        width: 640,
+        height: 480,
+        frames: 90,
+        readout_s: 0.02,
+        pattern: texture(1),
+        background_seed: 2,
+        ..base(1080.0)
+    };
+    let hinted = measure(
+        &spec,
+        &MeasureOptions {
+            expected_rpm: Some(RpmRange::new(810.0, 1350.0).unwrap()),
+            ..MeasureOptions::default()
+        },
+    );
+    assert!(
+        hinted.status != Status::Ok || relative_error(&hinted, 1080.0) < 0.01,
+        "{hinted:?}"
+    );
+}
+
+#[test]
 fn half_a_fold_a_frame_is_one_speed_either_way_and_a_range_holding_it_settles_it() {
     // 300 RPM at 30 fps: 60°/frame of a 3-blade fan, half its 120° pitch, which the frames
     // show as 60° forwards or backwards: one speed, listed once. With a range that holds it

@@ -5,6 +5,7 @@ use super::REPEAT_TOLERANCE;
 use super::answer::Answer;
 use super::decision::{DETERMINED_FOLD_FRACTION, Decision};
 use super::series::interpolate;
+use crate::engine::alias::apparent_step;
 use crate::engine::similarity::RepeatPeriod;
 use crate::engine::stats::wrap_deg;
 use crate::engine::types::{Candidate, CandidateOrigin, DecidedBy, Status};
@@ -36,9 +37,10 @@ pub(super) struct RepeatJudgement {
 
 /// An answer (with the angle series that produced it) judged against the repeat, its own
 /// verdict worked out once for both findings. It is unexplained unless it explains it (an
-/// ambiguous answer, when any candidate does), and never when there is no `decision` or a
-/// hint or the blur picked the answer off the ladder (every rung gives the same pictures,
-/// so their repeat cannot judge it). An ambiguous answer whose candidates all miss the
+/// ambiguous answer, when any candidate does), and never when there is no `decision`; where
+/// a hint or the blur picked the answer off the ladder, only when the picture comes back
+/// whole and no symmetry explains the turn the frames show.
+/// An ambiguous answer whose candidates all miss the
 /// repeat gains its whole turn: a sheared propeller followed on a wrong geometry listed 720
 /// RPM and its look-alikes, while its picture repeated every 3 frames at 120 fps, one turn
 /// at 2400 RPM, the truth.
@@ -53,15 +55,24 @@ pub(super) fn judge_answer(
         return RepeatJudgement::default();
     };
     let own = verdict_of(rpm, repeat, angle_series, symmetry);
-    let judged_by_frames = decision.is_some_and(|d| {
-        !matches!(
-            d.decided_by,
-            Some(DecidedBy::ExpectedRpm | DecidedBy::MotionBlur)
-        )
+    let unexplained = decision.and_then(|d| match d.decided_by {
+        // Every rung gives the same pictures, so the repeat cannot judge the one a hint or
+        // the blur picked, nor ask the frames to settle it on a finer fold; it still judges
+        // the turn the frames show, which every rung shares. A picture that comes back
+        // whole where no symmetry explains that turn means the turn is off: a heavy
+        // rolling-shutter shear pulls it (a 2-blade fan at 1874 RPM, 60 fps, read out over
+        // 15 ms, showed 6.3° a frame, while its picture came back every 24.2 frames, a half
+        // turn at 7.4°; the range 1405–2342 RPM picked 1736 RPM from the pulled turn). One
+        // that comes back in part can be look-alikes many turns on (a 3-blade fan with one
+        // marked blade at 1264 RPM, 60 fps, came back 0.69 deep after 20/3 turns).
+        Some(DecidedBy::ExpectedRpm | DecidedBy::MotionBlur) => {
+            let frame_interval = repeat.seconds / repeat.frames.max(1e-9);
+            let omega = d.chosen.as_ref()?.model.omega;
+            let step = apparent_step(omega, frame_interval, d.fold_deg);
+            unexplained_turn(rpm, step, repeat, symmetry)
+        }
+        _ => unexplained_by(rpm, &own, repeat),
     });
-    let unexplained = judged_by_frames
-        .then(|| unexplained_by(rpm, &own, repeat))
-        .flatten();
     let unexplained = match answer.status {
         Status::Ok => unexplained,
         // The angle series is the first candidate's: the others are judged by the turn they
@@ -95,6 +106,24 @@ fn verdict_of(
         repeat,
         symmetry,
     )
+}
+
+/// What the repeat suggests against an answer `rpm` picked off the ladder whose frames show
+/// `step_deg` a frame (within half a fold), when the picture comes back whole and no symmetry
+/// explains that step over the repeat's frames.
+fn unexplained_turn(
+    rpm: f64,
+    step_deg: f64,
+    repeat: &RepeatPeriod,
+    symmetry: u32,
+) -> Option<UnexplainedRepeat> {
+    if repeat.depth < WHOLE_REPEAT_DEPTH {
+        return None;
+    }
+    let shown = verdict(step_deg.abs() * repeat.frames, repeat, symmetry);
+    matches!(shown, Verdict::NoSymmetry)
+        .then(|| unexplained_by(rpm, &shown, repeat))
+        .flatten()
 }
 
 /// `None` when `rpm`'s verdict (`own`) explains the repeat.
@@ -334,6 +363,34 @@ mod tests {
                 "{rpm}"
             );
         }
+    }
+
+    #[test]
+    fn an_answer_picked_off_the_ladder_is_judged_by_the_turn_its_frames_show() {
+        // A 2-blade fan at 1874 RPM, 60 fps: its picture comes back every half turn of the
+        // 7.43° a frame the frames show (24.2 frames). A shear pulled the frames' turn to
+        // 6.26° a frame (62.6 RPM): no symmetry explains the repeat at that turn, so the
+        // 1735.7 RPM a range picked from it is in doubt, and the repeat as one whole turn is
+        // offered.
+        let half_turn = RepeatPeriod {
+            depth: 0.82,
+            ..repeat(24.23, 60.0)
+        };
+        let unexplained = unexplained_turn(1735.7, 6.26, &half_turn, 1)
+            .expect("a pulled turn the repeat contradicts");
+        assert!((unexplained.candidate.rpm - 60.0 * 60.0 / 24.23).abs() < 1e-6);
+        // At the step the frames should have shown, two copies explain it, whatever rung.
+        assert!(unexplained_turn(1874.0, 7.43, &half_turn, 1).is_none());
+        // Coming back only in part, it may be look-alikes many turns on: the hint stands.
+        let partial = RepeatPeriod {
+            depth: 0.69,
+            ..half_turn
+        };
+        assert!(unexplained_turn(1735.7, 6.26, &partial, 1).is_none());
+        // A 3-fold object at 250 RPM, 30 fps, shows 50° a frame (its 170° a frame rung,
+        // wrapped into its fold) and comes back after 12 frames: five folds explain it, so
+        // the 250 a range picked stands.
+        assert!(unexplained_turn(250.0, 50.0, &repeat(12.0, 30.0), 3).is_none());
     }
 
     #[test]
