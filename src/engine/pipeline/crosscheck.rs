@@ -39,11 +39,10 @@ pub(super) struct RepeatJudgement {
 /// verdict worked out once for both findings. It is unexplained unless it explains it (an
 /// ambiguous answer, when any candidate does), and never when there is no `decision`; where
 /// a hint or the blur picked the answer off the ladder, only when the picture comes back
-/// whole and no symmetry explains the turn the frames show.
-/// An ambiguous answer whose candidates all miss the
-/// repeat gains its whole turn: a sheared propeller followed on a wrong geometry listed 720
-/// RPM and its look-alikes, while its picture repeated every 3 frames at 120 fps, one turn
-/// at 2400 RPM, the truth.
+/// whole and no symmetry explains the turn the frames show. An ambiguous answer whose
+/// candidates all miss the repeat gains its whole turn: a sheared propeller followed on a
+/// wrong geometry listed 720 RPM and its look-alikes, while its picture repeated every 3
+/// frames at 120 fps, one turn at 2400 RPM, the truth.
 pub(super) fn judge_answer(
     answer: &Answer,
     decision: Option<&Decision>,
@@ -66,9 +65,8 @@ pub(super) fn judge_answer(
         // that comes back in part can be look-alikes many turns on (a 3-blade fan with one
         // marked blade at 1264 RPM, 60 fps, came back 0.69 deep after 20/3 turns).
         Some(DecidedBy::ExpectedRpm | DecidedBy::MotionBlur) => {
-            let frame_interval = repeat.seconds / repeat.frames.max(1e-9);
             let omega = d.chosen.as_ref()?.model.omega;
-            let step = apparent_step(omega, frame_interval, d.fold_deg);
+            let step = apparent_step(omega, frame_interval(repeat), d.fold_deg);
             unexplained_turn(rpm, step, repeat, symmetry)
         }
         _ => unexplained_by(rpm, &own, repeat),
@@ -202,8 +200,12 @@ fn repeat_tolerance(repeat: &RepeatPeriod) -> f64 {
 /// several turns a frame up explained a repeat by chance (a fan at 289 RPM, 120 fps, misread
 /// at 272 RPM, showed a repeat its 6928 RPM alias "explained" as 8 turns).
 fn apparent_turn_deg(rpm: f64, repeat: &RepeatPeriod) -> f64 {
-    let frame_interval = repeat.seconds / repeat.frames.max(1e-9);
-    wrap_deg(rpm * 6.0 * frame_interval).abs() * repeat.frames
+    wrap_deg(rpm * 6.0 * frame_interval(repeat)).abs() * repeat.frames
+}
+
+/// The time between the frames the repeat was measured on.
+fn frame_interval(repeat: &RepeatPeriod) -> f64 {
+    repeat.seconds / repeat.frames.max(1e-9)
 }
 
 /// How an answer that turned `turned` degrees over the repeat stands against it.
