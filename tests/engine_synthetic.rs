@@ -810,6 +810,33 @@ fn the_rolling_shutter_rules_out_a_fans_slow_backward_alias() {
 }
 
 #[test]
+fn wheels_with_more_spokes_than_the_few_symmetries_are_settled_by_their_frames() {
+    // 16 spokes at 45 RPM, 60 fps: 4.5°/frame of a 22.5° fold. The picture's symmetry among
+    // the few reads 8; its picture comes back every 5 frames, a 16th of a turn. 28 thin
+    // spokes at 28 RPM: 2.8°/frame of a 12.9° fold, which the picture's symmetry read as
+    // none among the few. Both were `ambiguous`, their repeat unexplained.
+    let cases = [(16, 45.0, 320, 320, 60, 2), (28, 28.0, 640, 480, 120, 901)];
+    for (spokes, rpm, width, height, frames, background_seed) in cases {
+        let wheel = Pattern::Spokes {
+            spokes,
+            seed: background_seed - 1,
+            valve: false,
+        };
+        let spec = SynthSpec {
+            width,
+            height,
+            background_seed,
+            ..rotor(wheel, rpm, 60.0, frames)
+        };
+        let m = measure(&spec, &MeasureOptions::default());
+        assert_eq!(m.status, Status::Ok, "{spokes} spokes: {m:?}");
+        assert_eq!(m.decided_by, Some(DecidedBy::Frames));
+        assert_eq!(m.diagnostics.symmetry_order, spokes, "{m:?}");
+        assert!(relative_error(&m, rpm) < 0.002, "{spokes} spokes: {m:?}");
+    }
+}
+
+#[test]
 fn a_twelve_spoke_wheel_is_settled_by_its_frames() {
     // 90 RPM at 60 fps: 9°/frame of 12 thin spokes 30° apart; the next look-alike speed
     // turns 21°/frame the other way. The picture's own symmetry reads as 6 at its angular

@@ -590,6 +590,22 @@ pub fn symmetry_score(autocorrelation: &[f64], order: u32) -> f64 {
         / (order - 1) as f64
 }
 
+/// The mean correlation halfway between the copies of a k-fold symmetry in an
+/// autocorrelation, relative to no turn: low where the copies are distinct parts (blades,
+/// spokes), as high as the copies' own score where the picture matches itself at any turn.
+pub fn between_copies_score(autocorrelation: &[f64], order: u32) -> f64 {
+    let len = autocorrelation.len();
+    let zero = autocorrelation[0].max(1e-12);
+    let per_bin = degrees_per_bin(len);
+    (0..order)
+        .map(|m| {
+            let halfway = 360.0 * (f64::from(m) + 0.5) / f64::from(order);
+            autocorrelation[((halfway / per_bin).round() as usize) % len] / zero
+        })
+        .sum::<f64>()
+        / f64::from(order.max(1))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -750,5 +766,22 @@ mod tests {
             symmetry_score(&auto, 3)
         );
         assert!(symmetry_score(&auto, 2) < 0.5);
+    }
+
+    #[test]
+    fn distinct_copies_score_low_between_them_and_a_plain_picture_does_not() {
+        // Narrow peaks every 10° (36 thin spokes): the copies match fully, halfway between
+        // them nothing does.
+        let spokes: Vec<f64> = (0..360)
+            .map(|i| if i % 10 == 0 { 1.0 } else { 0.0 })
+            .collect();
+        assert!((symmetry_score(&spokes, 36) - 1.0).abs() < 1e-9);
+        assert!(between_copies_score(&spokes, 36).abs() < 1e-9);
+        // Half as many copies have spokes halfway between them too: the finest that stands
+        // out is the spokes' own.
+        assert!((between_copies_score(&spokes, 18) - 1.0).abs() < 1e-9);
+        // A picture that matches itself at every turn matches between copies as well.
+        let plain = vec![1.0; 360];
+        assert!((between_copies_score(&plain, 36) - 1.0).abs() < 1e-9);
     }
 }

@@ -15,6 +15,12 @@ use crate::engine::types::{Candidate, CandidateOrigin, DecidedBy, Status};
 const WHOLE_REPEAT_DEPTH: f64 = 0.8;
 /// Most copies a whole repeat can show (as many as the symmetry is judged for).
 const MAX_WHOLE_COPIES: u32 = 8;
+/// Most copies a whole repeat can prove before the decision (a bicycle wheel's 36 spokes
+/// and more; finer folds than this are below what the polar grid resolves on thin spokes).
+const MAX_PROVEN_COPIES: u32 = 48;
+/// Largest distance (copies) from a whole number at which a repeat proves that many copies:
+/// far below the half-copy that would make the count itself uncertain.
+const PROVEN_COPIES_SLACK: f64 = 0.3;
 
 /// What a repeat the answer cannot explain suggests instead.
 pub(super) struct UnexplainedRepeat {
@@ -90,6 +96,24 @@ pub(super) fn judge_answer(
         unexplained,
         copies_shown,
     }
+}
+
+/// The copies a picture that comes back whole proves, judged before the decision: the
+/// chosen hypothesis (`rate_deg_s`, as the frames show it within the picture's own fold
+/// `fold_deg`) turns 1/m of a turn over the repeat, m a whole number from 2 to
+/// [`MAX_PROVEN_COPIES`] to within the repeat's slack. A 24-spoke wheel read 1-fold (the
+/// scene behind its thin spokes outweighs them) came back every 5 frames at 3° a frame, a
+/// 24th of a turn.
+pub(super) fn copies_proven(rate_deg_s: f64, fold_deg: f64, repeat: &RepeatPeriod) -> Option<u32> {
+    if repeat.depth < WHOLE_REPEAT_DEPTH {
+        return None;
+    }
+    let step = apparent_step(rate_deg_s, frame_interval(repeat), fold_deg);
+    let ratio = 360.0 / (step.abs() * repeat.frames).max(1e-9);
+    let copies = ratio.round();
+    let slack = (repeat_tolerance(repeat) * copies).min(PROVEN_COPIES_SLACK);
+    ((2.0..=f64::from(MAX_PROVEN_COPIES)).contains(&copies) && (ratio - copies).abs() <= slack)
+        .then_some(copies as u32)
 }
 
 /// `rpm`'s own verdict against the repeat, with the angle series that produced it.
@@ -238,10 +262,11 @@ fn verdict(turned: f64, repeat: &RepeatPeriod, symmetry: u32) -> Verdict {
     // rolling shutter shears a 2-blade propeller out of its own symmetry, yet its picture
     // repeats every half turn to within 0.2 % of its typical difference), put the answer's
     // look-alikes a finer fold apart: it stands only if the frames settle it on that fold too
-    // (at 60°/frame of a 180° fold they do not). Arms told apart by coloured markers come
-    // back only in part (real 3-arm spinners at two thirds of a turn: 0.45–0.59).
+    // (at 60°/frame of a 180° fold they do not). So do copies a multiple of the symmetry
+    // beyond the few a partial repeat is judged for. Arms told apart by coloured markers
+    // come back only in part (real 3-arm spinners at two thirds of a turn: 0.45–0.59).
     let step_deg = turned / repeat.frames.max(1e-9);
-    let hidden = copies > symmetry && whole;
+    let hidden = copies > symmetry && (whole || copies > symmetry.max(4));
     if hidden && step_deg >= DETERMINED_FOLD_FRACTION * 360.0 / f64::from(copies) {
         Verdict::HiddenCopies { copies, step_deg }
     } else {
@@ -256,15 +281,25 @@ fn verdict(turned: f64, repeat: &RepeatPeriod, symmetry: u32) -> Verdict {
 /// picture that comes back `whole` after exactly 1/m turn also shows m copies up to
 /// [`MAX_WHOLE_COPIES`]: a slow 6-blade fan at 240 fps over a mottled wall read 1-fold (each
 /// blade's edges take the contrast of what lies behind them), yet came back every sixth of
-/// its measured turn, 0.83 deep.
+/// its measured turn, 0.83 deep. So does one coming back after one or two copies' turn of a
+/// multiple of a measured symmetry, up to [`MAX_PROVEN_COPIES`]: the picture's symmetry is
+/// judged up to 8-fold, so a wheel with 28 thin spokes read 7-fold, and came back (0.50
+/// deep, its spokes thin against the scene behind them) every 28th of its turn.
 fn repeat_copies(ratio: f64, symmetry: u32, tolerance: f64, whole: bool) -> Option<u32> {
     let folds = symmetry.max(4);
     let near = |expected: f64| (ratio - expected).abs() <= tolerance * expected;
+    let turns_of = |m: u32, turns: u32| (1..=turns).any(|n| near(f64::from(m) / f64::from(n)));
     (1..=folds)
-        .find(|&m| (1..=8).any(|n| near(f64::from(m) / f64::from(n))))
+        .find(|&m| turns_of(m, 8))
         .or_else(|| {
             let more = folds + 1..=MAX_WHOLE_COPIES;
             more.filter(|_| whole).find(|&m| near(f64::from(m)))
+        })
+        .or_else(|| {
+            let multiples = (2..=MAX_PROVEN_COPIES / symmetry.max(1)).map(|j| j * symmetry);
+            multiples
+                .filter(|&m| symmetry >= 2 && m > folds)
+                .find(|&m| turns_of(m, 2))
         })
 }
 
@@ -323,6 +358,67 @@ mod tests {
         // Not as several folds, nor past eight copies.
         assert_eq!(repeat_copies(2.5, 1, 0.025, true), None);
         assert_eq!(repeat_copies(9.0, 1, 0.025, true), None);
+    }
+
+    #[test]
+    fn a_repeat_counts_copies_a_multiple_of_the_measured_symmetry() {
+        // A 28-spoke wheel read 7-fold, coming back in part every 28th (or 14th) of its
+        // turn; a 24-spoke one read 8-fold, every 12th: two spokes' turn.
+        assert_eq!(repeat_copies(28.45, 7, 0.065, false), Some(28));
+        assert_eq!(repeat_copies(14.2, 7, 0.065, false), Some(14));
+        assert_eq!(repeat_copies(11.9, 8, 0.065, false), Some(24));
+        // Read 1-fold, no symmetry to be a multiple of; read 7-fold, 30 copies are not one.
+        assert_eq!(repeat_copies(28.45, 1, 0.065, false), None);
+        assert_eq!(repeat_copies(30.0, 7, 0.02, false), None);
+        // Nor past the most a repeat proves.
+        assert_eq!(repeat_copies(56.0, 7, 0.02, false), None);
+    }
+
+    #[test]
+    fn copies_the_symmetry_did_not_show_stand_only_where_the_frames_settle_their_fold() {
+        // 28 spokes (a 12.9° fold) read 7-fold, coming back in part after 10 frames.
+        let partial = RepeatPeriod {
+            depth: 0.5,
+            ..repeat(10.0, 60.0)
+        };
+        // 1.29°/frame (12.9 RPM at 60 fps) is a tenth of the fold: it stands.
+        assert!(matches!(
+            verdict(12.86, &partial, 7),
+            Verdict::Explained { copies: 28 }
+        ));
+        // Coming back after 2 frames at 6.43°/frame, half the fold: the frames cannot
+        // settle it.
+        let fast = RepeatPeriod {
+            depth: 0.5,
+            ..repeat(2.0, 60.0)
+        };
+        assert!(matches!(
+            verdict(12.86, &fast, 7),
+            Verdict::HiddenCopies { copies: 28, .. }
+        ));
+    }
+
+    #[test]
+    fn a_whole_repeat_after_one_copy_of_the_chosen_turn_proves_the_copies() {
+        // A 24-spoke wheel read 1-fold at 3°/frame, 60 fps, coming back whole after 5
+        // frames: a 24th of a turn.
+        let spoke = RepeatPeriod {
+            depth: 0.84,
+            ..repeat(5.0, 60.0)
+        };
+        assert_eq!(copies_proven(180.0, 360.0, &spoke), Some(24));
+        // Read 8-fold, the step is judged within its fold (a 45° step on is the same).
+        assert_eq!(copies_proven(180.0 + 45.0 * 60.0, 45.0, &spoke), Some(24));
+        // Coming back only in part, or not after a whole number of copies, it proves none.
+        let partial = RepeatPeriod {
+            depth: 0.6,
+            ..spoke
+        };
+        assert_eq!(copies_proven(180.0, 360.0, &partial), None);
+        assert_eq!(copies_proven(180.0 * 1.02, 360.0, &spoke), None);
+        // A whole turn proves no symmetry; nor does a step too small to follow.
+        assert_eq!(copies_proven(360.0 * 60.0 / 5.0, 360.0, &spoke), None);
+        assert_eq!(copies_proven(1.0, 360.0, &spoke), None);
     }
 
     fn repeat(frames: f64, fps: f64) -> RepeatPeriod {

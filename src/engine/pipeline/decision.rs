@@ -9,6 +9,7 @@
 //! `ambiguous` with the whole ladder as its candidates.
 
 use super::AMBIGUITY_MARGIN;
+use super::crosscheck::copies_proven;
 use super::polar_pass::PolarOutcome;
 use crate::engine::alias::{
     apparent_step, ladder, symmetry_from_all_copies, symmetry_from_offsets,
@@ -17,6 +18,7 @@ use crate::engine::angle::TrackRate;
 use crate::engine::blur::fold_arc;
 use crate::engine::estimate::{ChannelAgreement, Hypothesis};
 use crate::engine::shutter::Shear;
+use crate::engine::similarity::RepeatPeriod;
 use crate::engine::stats::wrap_period;
 use crate::engine::types::{
     Candidate, CandidateOrigin, DecidedBy, Flag, MeasureOptions, RpmRange, Status,
@@ -103,6 +105,9 @@ pub(super) struct Cues<'a> {
     /// How well luma alone and colour alone agree with a hypothesis (see
     /// [`crate::engine::estimate::CorrelationCache::channel_agreement`]).
     pub channel_agreement: &'a dyn Fn(&Hypothesis) -> ChannelAgreement,
+    /// The picture's repeat period, which needs no geometry (see
+    /// [`crate::engine::similarity`]).
+    pub repeat: Option<&'a RepeatPeriod>,
     pub options: &'a MeasureOptions,
 }
 
@@ -496,6 +501,8 @@ enum FoldSource {
     Picture,
     /// Equally good hypotheses a whole number of folds apart.
     LookAlikes,
+    /// The picture coming back whole after one fold of the chosen hypothesis's turn.
+    Repeat,
     /// The user's `blade_count`.
     Hint,
 }
@@ -527,10 +534,26 @@ fn ladder_fold(
     let look_alike = symmetry_from_offsets(&offsets, SAME_RUNG_DEG)
         .or_else(|| symmetry_from_all_copies(&all_offsets, SAME_RUNG_DEG))
         .unwrap_or(1);
+    // Colour that tells the copies apart is not outweighed by a repeat that, measured over
+    // the whole object, hardly sees the one mark (a 5-blade fan, one blade banded red).
+    let repeat = cues
+        .repeat
+        .filter(|_| !colour_breaks)
+        .and_then(|r| copies_proven(chosen.model.omega, 360.0 / picture as f64, r))
+        .unwrap_or(1);
     // Equally good copies at a finer spacing than the picture shows prove the finer symmetry
-    // (thin spokes judged at the picture's resolution can read as half their count).
-    if look_alike > picture && look_alike.is_multiple_of(picture) {
-        return (360.0 / look_alike as f64, FoldSource::LookAlikes);
+    // (thin spokes judged at the picture's resolution can read as half their count), as
+    // does the picture coming back whole after one such copy (more spokes than the picture's
+    // symmetry is judged for); the finer of the two.
+    let finer = [
+        (look_alike, FoldSource::LookAlikes),
+        (repeat, FoldSource::Repeat),
+    ]
+    .into_iter()
+    .filter(|&(k, _)| k > picture && k.is_multiple_of(picture))
+    .max_by_key(|&(k, _)| k);
+    if let Some((k, source)) = finer {
+        return (360.0 / k as f64, source);
     }
     match picture {
         1 => (360.0, FoldSource::None),
@@ -557,6 +580,7 @@ fn symmetry_note(
     let how = match source {
         FoldSource::Hint => "as the blade count says",
         FoldSource::LookAlikes => "its turned copies match equally well",
+        FoldSource::Repeat => "its picture comes back whole after one copy's turn",
         _ if colour_breaks => "colour breaks it",
         _ => "colour does not break it",
     };

@@ -390,6 +390,7 @@ impl Engine {
             let g = geometry.as_ref()?;
             rotor_veil_depth(&timeline, g, &cues.rings, apparent, fold_deg)
         };
+        let period = methods::self_similarity(&timeline, object);
         let decision = polar.as_ref().map(|p| {
             let cues = decision::Cues {
                 tracks: tracks_rate,
@@ -402,6 +403,7 @@ impl Engine {
                 coloured: cues.coloured,
                 low_texture: flags::low_texture(swept.as_ref(), Some(p.follow_score())),
                 channel_agreement: &channel_agreement,
+                repeat: period.as_ref(),
                 options,
             };
             decision::decide(p, &cues)
@@ -409,7 +411,6 @@ impl Engine {
         let polar_window_rate = decision
             .as_ref()
             .and_then(|d| answer_window_rate(d, &timeline));
-        let period = methods::self_similarity(&timeline, object);
         // The symmetry the decision settled on (the picture's, its look-alikes' or the
         // blade count's); the polar pass's own where it made none.
         let fold_deg = decision

@@ -9,8 +9,8 @@ use super::{POLAR_RING, SYMMETRY_THRESHOLD, ms};
 use crate::engine::estimate::{CorrelationCache, Hypothesis, follow, initial_rates};
 use crate::engine::image::Frame;
 use crate::engine::polar::{
-    self, Channels, PolarCorrelator, PolarGrid, PolarSpectra, RowShear, difference_spectra,
-    symmetry_score,
+    self, Channels, PolarCorrelator, PolarGrid, PolarSpectra, RowShear, between_copies_score,
+    difference_spectra, symmetry_score,
 };
 use crate::engine::rectify::PlaneMap;
 use crate::engine::stats::median;
@@ -103,33 +103,52 @@ pub(super) fn judge_on_window(
 /// although the object is as symmetric as ever.
 const SYMMETRY_RESOLUTION_DEG: f64 = 1.0;
 
-/// The largest k (2..=8) whose k-fold symmetry score passes in any of `correlations` (each
-/// with its best match at index 0), else 1, judged on them smoothed to
-/// [`SYMMETRY_RESOLUTION_DEG`].
+/// Most copies a fine symmetry is judged for: a bicycle wheel's 36 spokes and more, while a
+/// copy still spans several of the judging grid's samples.
+const MAX_FINE_SYMMETRY: u32 = 48;
+/// How far a fine symmetry's copies must stand out from what lies halfway between them (see
+/// [`between_copies_score`]): a picture that matches itself at every turn (a rotor blurred
+/// all round, a plain disc) would pass every fine symmetry, and the largest would win. The
+/// thin spokes of the synthetic wheels read 0.7 or more.
+const FINE_SYMMETRY_CONTRAST: f64 = 0.5;
+
+/// The object's symmetry judged on `correlations` (each with its best match at index 0),
+/// smoothed to [`SYMMETRY_RESOLUTION_DEG`]: the largest k (2..=8) whose k-fold symmetry score
+/// passes in any of them, else 1; or a finer one (up to [`MAX_FINE_SYMMETRY`]) that passes
+/// and stands out from between its copies, where it is a multiple of that k (a wheel's 28
+/// spokes read 7-fold among the few).
 fn symmetry_order(correlations: &[Vec<f64>]) -> u32 {
     let smoothed: Vec<Vec<f64>> = correlations
         .iter()
         .filter(|c| !c.is_empty())
-        .map(|correlation| {
-            let len = correlation.len();
-            let reach = (SYMMETRY_RESOLUTION_DEG * len as f64 / 360.0).round() as usize;
-            (0..len)
-                .map(|i| {
-                    (i + len - reach..=i + len + reach)
-                        .map(|j| correlation[j % len])
-                        .sum()
-                })
-                .collect()
-        })
+        .map(|correlation| smooth_circular(correlation, SYMMETRY_RESOLUTION_DEG))
         .collect();
-    (2..=8)
+    let passes = |c: &[f64], k: u32| symmetry_score(c, k) > SYMMETRY_THRESHOLD;
+    let coarse = (2..=8)
         .rev()
-        .find(|&k| {
-            smoothed
-                .iter()
-                .any(|c| symmetry_score(c, k) > SYMMETRY_THRESHOLD)
+        .find(|&k| smoothed.iter().any(|c| passes(c, k)))
+        .unwrap_or(1);
+    let stands_out = |c: &[f64], k: u32| {
+        symmetry_score(c, k) - between_copies_score(c, k) > FINE_SYMMETRY_CONTRAST
+    };
+    (9..=MAX_FINE_SYMMETRY)
+        .rev()
+        .filter(|k| k.is_multiple_of(coarse))
+        .find(|&k| smoothed.iter().any(|c| passes(c, k) && stands_out(c, k)))
+        .unwrap_or(coarse)
+}
+
+/// A circular series, each sample summed with its neighbours within `reach_deg`.
+fn smooth_circular(series: &[f64], reach_deg: f64) -> Vec<f64> {
+    let len = series.len();
+    let reach = (reach_deg * len as f64 / 360.0).round() as usize;
+    (0..len)
+        .map(|i| {
+            (i + len - reach..=i + len + reach)
+                .map(|j| series[j % len])
+                .sum()
         })
-        .unwrap_or(1)
+        .collect()
 }
 
 /// A circular correlation turned so that its best match stands at index 0.
@@ -237,5 +256,37 @@ pub(super) fn run_polar(
         symmetry_gray,
         symmetry_full,
         lag1_score,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A correlation with its best match at index 0 and a peak `width_deg` wide every
+    /// 360/k degrees, over 512 samples.
+    fn copies(k: usize, width_deg: f64) -> Vec<f64> {
+        let len = 512;
+        (0..len)
+            .map(|i| {
+                let deg = 360.0 * i as f64 / len as f64;
+                let off = deg % (360.0 / k as f64);
+                let off = off.min(360.0 / k as f64 - off);
+                if off <= 0.5 * width_deg { 1.0 } else { 0.0 }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn symmetry_is_judged_past_eight_copies_where_they_stand_out() {
+        // Spokes 2° wide, 28 and 36 of them; 5 blades.
+        assert_eq!(symmetry_order(&[copies(28, 2.0)]), 28);
+        assert_eq!(symmetry_order(&[copies(36, 2.0)]), 36);
+        assert_eq!(symmetry_order(&[copies(5, 10.0)]), 5);
+        // A picture that matches itself at every turn passes every symmetry, but no fine
+        // one stands out: the largest of the few.
+        assert_eq!(symmetry_order(&[vec![1.0; 512]]), 8);
+        // One match only: no symmetry.
+        assert_eq!(symmetry_order(&[copies(1, 1.0)]), 1);
     }
 }
