@@ -576,7 +576,9 @@ pub fn symmetry_score(autocorrelation: &[f64], order: u32) -> f64 {
     let len = autocorrelation.len();
     let zero = autocorrelation[0].max(1e-12);
     let per_bin = degrees_per_bin(len);
-    let tolerance = 3.0;
+    // Within a quarter of a fold at most: a finer symmetry would otherwise find its copies
+    // at a coarser one's peaks (48 copies 7.5° apart at 36 spokes 10° apart, 2.5° off).
+    let tolerance = 3.0f64.min(90.0 / f64::from(order));
     (1..order)
         .map(|m| {
             let expected = 360.0 * m as f64 / order as f64;

@@ -111,12 +111,17 @@ const MAX_FINE_SYMMETRY: u32 = 48;
 /// all round, a plain disc) would pass every fine symmetry, and the largest would win. The
 /// thin spokes of the synthetic wheels read 0.7 or more.
 const FINE_SYMMETRY_CONTRAST: f64 = 0.5;
+/// The score a fine symmetry must pass, below [`SYMMETRY_THRESHOLD`]: thin spokes, a degree
+/// wide, lose part of their match to the outline's error (an 18-spoke wheel over a busy
+/// scene scored 0.6–0.7), and a copy that stands out from between the copies is already
+/// more than a chance match.
+const FINE_SYMMETRY_THRESHOLD: f64 = 0.6;
 
 /// The object's symmetry judged on `correlations` (each with its best match at index 0),
 /// smoothed to [`SYMMETRY_RESOLUTION_DEG`]: the largest k (2..=8) whose k-fold symmetry score
 /// passes in any of them, else 1; or a finer one (up to [`MAX_FINE_SYMMETRY`]) that passes
-/// and stands out from between its copies, where it is a multiple of that k (a wheel's 28
-/// spokes read 7-fold among the few).
+/// [`FINE_SYMMETRY_THRESHOLD`] and stands out from between its copies, where it is a multiple
+/// of that k (a wheel's 28 spokes read 7-fold among the few).
 fn symmetry_order(correlations: &[Vec<f64>]) -> u32 {
     let smoothed: Vec<Vec<f64>> = correlations
         .iter()
@@ -128,13 +133,15 @@ fn symmetry_order(correlations: &[Vec<f64>]) -> u32 {
         .rev()
         .find(|&k| smoothed.iter().any(|c| passes(c, k)))
         .unwrap_or(1);
-    let stands_out = |c: &[f64], k: u32| {
-        symmetry_score(c, k) - between_copies_score(c, k) > FINE_SYMMETRY_CONTRAST
+    let passes_fine = |c: &[f64], k: u32| {
+        let score = symmetry_score(c, k);
+        score > FINE_SYMMETRY_THRESHOLD
+            && score - between_copies_score(c, k) > FINE_SYMMETRY_CONTRAST
     };
     (9..=MAX_FINE_SYMMETRY)
         .rev()
         .filter(|k| k.is_multiple_of(coarse))
-        .find(|&k| smoothed.iter().any(|c| passes(c, k) && stands_out(c, k)))
+        .find(|&k| smoothed.iter().any(|c| passes_fine(c, k)))
         .unwrap_or(coarse)
 }
 
@@ -266,13 +273,23 @@ mod tests {
     /// A correlation with its best match at index 0 and a peak `width_deg` wide every
     /// 360/k degrees, over 512 samples.
     fn copies(k: usize, width_deg: f64) -> Vec<f64> {
+        matched_copies(k, width_deg, 1.0)
+    }
+
+    /// The same, each turned copy matching only `matched` as well as no turn.
+    fn matched_copies(k: usize, width_deg: f64, matched: f64) -> Vec<f64> {
         let len = 512;
+        let fold = 360.0 / k as f64;
         (0..len)
             .map(|i| {
                 let deg = 360.0 * i as f64 / len as f64;
-                let off = deg % (360.0 / k as f64);
-                let off = off.min(360.0 / k as f64 - off);
-                if off <= 0.5 * width_deg { 1.0 } else { 0.0 }
+                let off = (deg % fold).min(fold - deg % fold);
+                let copy = if deg < 0.5 * fold || deg > 360.0 - 0.5 * fold {
+                    1.0
+                } else {
+                    matched
+                };
+                if off <= 0.5 * width_deg { copy } else { 0.0 }
             })
             .collect()
     }
@@ -283,6 +300,10 @@ mod tests {
         assert_eq!(symmetry_order(&[copies(28, 2.0)]), 28);
         assert_eq!(symmetry_order(&[copies(36, 2.0)]), 36);
         assert_eq!(symmetry_order(&[copies(5, 10.0)]), 5);
+        // Thin spokes whose copies match a little less (the outline's error) still count past
+        // eight; not so among the few, whose copies stand out less.
+        assert_eq!(symmetry_order(&[matched_copies(18, 2.0, 0.65)]), 18);
+        assert_eq!(symmetry_order(&[matched_copies(6, 2.0, 0.65)]), 1);
         // A picture that matches itself at every turn passes every symmetry, but no fine
         // one stands out: the largest of the few.
         assert_eq!(symmetry_order(&[vec![1.0; 512]]), 8);
