@@ -773,6 +773,30 @@ fn a_range_does_not_settle_a_turn_the_rolling_shutter_pulled() {
 }
 
 #[test]
+fn a_sheared_fan_read_as_one_blade_is_listed_on_the_fold_its_repeat_proves() {
+    // A 3-blade fan at 620 RPM, 30 fps, read out over 20 ms (74° of shear): the shear breaks
+    // each frame's 3-fold look, so the picture read 1-fold, and the ladder on a whole turn
+    // held no speed near 620. Its picture comes back whole every third of the 4°/frame
+    // turn the frames show: on that fold the shear rules out the slow rung and 620 leads.
+    let spec = SynthSpec {
+        width: 640,
+        height: 480,
+        readout_s: 0.02,
+        background_seed: 2,
+        ..rotor(plain_fan(3), 620.0, 30.0, 90)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    assert!(relative_error(&m, 620.0) < 0.002, "620 RPM leads: {m:?}");
+    assert_eq!(m.diagnostics.symmetry_order, 3, "{m:?}");
+    let notes = &m.diagnostics.notes;
+    assert!(
+        notes.iter().any(|n| n.contains("comes back whole")),
+        "{notes:?}"
+    );
+}
+
+#[test]
 fn half_a_fold_a_frame_is_one_speed_either_way_and_a_range_holding_it_settles_it() {
     // 300 RPM at 30 fps: 60°/frame of a 3-blade fan, half its 120° pitch, which the frames
     // show as 60° forwards or backwards: one speed, listed once. With a range that holds it

@@ -411,8 +411,8 @@ impl Engine {
         let polar_window_rate = decision
             .as_ref()
             .and_then(|d| answer_window_rate(d, &timeline));
-        // The symmetry the decision settled on (the picture's, its look-alikes' or the
-        // blade count's); the polar pass's own where it made none.
+        // The symmetry the decision settled on (the picture's, its look-alikes', its
+        // repeat's or the blade count's); the polar pass's own where it made none.
         let fold_deg = decision
             .as_ref()
             .filter(|d| d.chosen.is_some())
