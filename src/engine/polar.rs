@@ -573,9 +573,7 @@ pub fn symmetry_score(autocorrelation: &[f64], order: u32) -> f64 {
     if order < 2 {
         return 1.0;
     }
-    let len = autocorrelation.len();
     let zero = autocorrelation[0].max(1e-12);
-    let per_bin = degrees_per_bin(len);
     // Within a quarter of a fold at most: a finer symmetry would otherwise find its copies
     // at a coarser one's peaks (48 copies 7.5° apart at 36 spokes 10° apart, 2.5° off).
     let tolerance = 3.0f64.min(90.0 / f64::from(order));
@@ -584,9 +582,7 @@ pub fn symmetry_score(autocorrelation: &[f64], order: u32) -> f64 {
             let expected = 360.0 * m as f64 / order as f64;
             peak_near(autocorrelation, expected, tolerance)
                 .map(|p| p.score / zero)
-                .unwrap_or_else(|| {
-                    autocorrelation[((expected / per_bin).round() as usize) % len] / zero
-                })
+                .unwrap_or_else(|| relative_at(autocorrelation, expected))
         })
         .sum::<f64>()
         / (order - 1) as f64
@@ -596,16 +592,22 @@ pub fn symmetry_score(autocorrelation: &[f64], order: u32) -> f64 {
 /// autocorrelation, relative to no turn: low where the copies are distinct parts (blades,
 /// spokes), as high as the copies' own score where the picture matches itself at any turn.
 pub fn between_copies_score(autocorrelation: &[f64], order: u32) -> f64 {
-    let len = autocorrelation.len();
-    let zero = autocorrelation[0].max(1e-12);
-    let per_bin = degrees_per_bin(len);
     (0..order)
         .map(|m| {
-            let halfway = 360.0 * (f64::from(m) + 0.5) / f64::from(order);
-            autocorrelation[((halfway / per_bin).round() as usize) % len] / zero
+            relative_at(
+                autocorrelation,
+                360.0 * (f64::from(m) + 0.5) / f64::from(order),
+            )
         })
         .sum::<f64>()
         / f64::from(order.max(1))
+}
+
+/// An autocorrelation's sample nearest a turn of `deg`, relative to no turn.
+fn relative_at(autocorrelation: &[f64], deg: f64) -> f64 {
+    let len = autocorrelation.len();
+    let index = (deg / degrees_per_bin(len)).round() as usize % len;
+    autocorrelation[index] / autocorrelation[0].max(1e-12)
 }
 
 #[cfg(test)]

@@ -7,7 +7,6 @@ use super::decision::{DETERMINED_FOLD_FRACTION, Decision};
 use super::series::interpolate;
 use crate::engine::alias::apparent_step;
 use crate::engine::similarity::RepeatPeriod;
-use crate::engine::stats::wrap_deg;
 use crate::engine::types::{Candidate, CandidateOrigin, DecidedBy, Status};
 
 /// A repeat at least this deep is the picture come back whole: its dissimilarity is at most
@@ -108,8 +107,7 @@ pub(super) fn copies_proven(rate_deg_s: f64, fold_deg: f64, repeat: &RepeatPerio
     if repeat.depth < WHOLE_REPEAT_DEPTH {
         return None;
     }
-    let step = apparent_step(rate_deg_s, frame_interval(repeat), fold_deg);
-    let ratio = 360.0 / (step.abs() * repeat.frames).max(1e-9);
+    let ratio = 360.0 / turn_shown(rate_deg_s, fold_deg, repeat).max(1e-9);
     let copies = ratio.round();
     let slack = (repeat_tolerance(repeat) * copies).min(PROVEN_COPIES_SLACK);
     ((2.0..=f64::from(MAX_PROVEN_COPIES)).contains(&copies) && (ratio - copies).abs() <= slack)
@@ -224,7 +222,13 @@ fn repeat_tolerance(repeat: &RepeatPeriod) -> f64 {
 /// several turns a frame up explained a repeat by chance (a fan at 289 RPM, 120 fps, misread
 /// at 272 RPM, showed a repeat its 6928 RPM alias "explained" as 8 turns).
 fn apparent_turn_deg(rpm: f64, repeat: &RepeatPeriod) -> f64 {
-    wrap_deg(rpm * 6.0 * frame_interval(repeat)).abs() * repeat.frames
+    turn_shown(rpm * 6.0, 360.0, repeat)
+}
+
+/// How far `rate_deg_s` is seen to turn over the repeat's frames, its step a frame taken as
+/// the frames show it within `fold_deg`.
+fn turn_shown(rate_deg_s: f64, fold_deg: f64, repeat: &RepeatPeriod) -> f64 {
+    apparent_step(rate_deg_s, frame_interval(repeat), fold_deg).abs() * repeat.frames
 }
 
 /// The time between the frames the repeat was measured on.
@@ -296,10 +300,10 @@ fn repeat_copies(ratio: f64, symmetry: u32, tolerance: f64, whole: bool) -> Opti
             more.filter(|_| whole).find(|&m| near(f64::from(m)))
         })
         .or_else(|| {
-            let multiples = (2..=MAX_PROVEN_COPIES / symmetry.max(1)).map(|j| j * symmetry);
-            multiples
-                .filter(|&m| symmetry >= 2 && m > folds)
-                .find(|&m| turns_of(m, 2))
+            let mut multiples = (2..=MAX_PROVEN_COPIES / symmetry.max(1)).map(|j| j * symmetry);
+            (symmetry >= 2)
+                .then(|| multiples.find(|&m| m > folds && turns_of(m, 2)))
+                .flatten()
         })
 }
 
