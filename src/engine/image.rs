@@ -70,47 +70,42 @@ impl Plane {
         self.sample(x, y).unwrap_or(0.0)
     }
 
-    /// Bilinear samples at `(x + dx, y + dy)` for `dy`, `dx` in `−half..=half`, row by row,
-    /// into `out` (cleared first), the same values [`Self::sample_clamped`] gives. Every
-    /// sample shares one fractional offset, so inside the picture the weights are worked out
-    /// once (a tracker's inner loop).
-    pub fn sample_window(&self, x: f64, y: f64, half: usize, out: &mut Vec<f32>) {
-        out.clear();
-        let h = half as f64;
-        let inside = x - h >= 0.0
-            && y - h >= 0.0
-            && x + h < (self.width - 2) as f64
-            && y + h < (self.height - 2) as f64;
+    /// Bilinear samples at `(x + dx, y + dy)` for `dy`, `dx` in `−SIDE/2..=SIDE/2`, row by
+    /// row, the same values [`Self::sample_clamped`] gives. Every sample shares one
+    /// fractional offset, so inside the picture the weights are worked out once, each row is
+    /// interpolated across once (it is the lower row of one output row and the upper of the
+    /// next), and a window of a size known when compiling is unrolled (a tracker's inner loop).
+    pub fn sample_window<const SIDE: usize>(&self, x: f64, y: f64, out: &mut [[f32; SIDE]; SIDE]) {
+        let half = (SIDE / 2) as f64;
+        let inside = x - half >= 0.0
+            && y - half >= 0.0
+            && x + half < (self.width - 2) as f64
+            && y + half < (self.height - 2) as f64;
         if !inside {
-            let half = half as isize;
-            for dy in -half..=half {
-                for dx in -half..=half {
-                    out.push(self.sample_clamped(x + dx as f64, y + dy as f64));
+            for (dy, row) in out.iter_mut().enumerate() {
+                for (dx, sample) in row.iter_mut().enumerate() {
+                    *sample = self.sample_clamped(x + (dx as f64 - half), y + (dy as f64 - half));
                 }
             }
             return;
         }
-        let (x0, y0) = ((x - h).floor(), (y - h).floor());
-        let (fx, fy) = ((x - h - x0) as f32, (y - h - y0) as f32);
-        let (x0, y0) = (x0 as usize, y0 as usize);
-        let side = 2 * half + 1;
-        out.reserve(side * side);
-        for row in 0..side {
-            // Whole rows as slices: the inner loop then runs without bounds checks.
-            let top = (y0 + row) * self.width + x0;
-            let upper_row = &self.data[top..=top + side];
-            let lower_row = &self.data[top + self.width..=top + self.width + side];
-            out.extend(
-                upper_row
-                    .windows(2)
-                    .zip(lower_row.windows(2))
-                    .map(|(u, l)| {
-                        let upper = u[0] + (u[1] - u[0]) * fx;
-                        let lower = l[0] + (l[1] - l[0]) * fx;
-                        upper + (lower - upper) * fy
-                    }),
-            );
+        let (x0, y0) = ((x - half).floor(), (y - half).floor());
+        let (fx, fy) = ((x - half - x0) as f32, (y - half - y0) as f32);
+        let top = y0 as usize * self.width + x0 as usize;
+        let mut upper = self.across::<SIDE>(top, fx);
+        for (row, samples) in out.iter_mut().enumerate() {
+            let lower = self.across::<SIDE>(top + (row + 1) * self.width, fx);
+            for ((sample, &up), &down) in samples.iter_mut().zip(&upper).zip(&lower) {
+                *sample = up + (down - up) * fy;
+            }
+            upper = lower;
         }
+    }
+
+    /// `SIDE` samples along a row from index `start`, each `fx` of the way to the next pixel.
+    fn across<const SIDE: usize>(&self, start: usize, fx: f32) -> [f32; SIDE] {
+        let row = &self.data[start..=start + SIDE];
+        std::array::from_fn(|i| row[i] + (row[i + 1] - row[i]) * fx)
     }
 
     /// Halves each side after a 5-tap binomial blur (one Gaussian pyramid level), so detail
@@ -294,6 +289,36 @@ impl Frame {
                 subtract(self.chroma(0), earlier.chroma(0)),
                 subtract(self.chroma(1), earlier.chroma(1)),
             ]),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Plane;
+
+    #[test]
+    fn a_window_holds_the_bilinear_samples_inside_and_at_the_border() {
+        let plane = Plane::from_fn(23, 17, |x, y| ((x * 7 + y * 13) % 29) as f32 * 1.5);
+        // Inside, half a window from the border, and hanging over each side.
+        for (x, y) in [
+            (10.3, 8.6),
+            (2.0, 2.0),
+            (0.4, 9.2),
+            (21.7, 15.9),
+            (11.0, -1.5),
+        ] {
+            let mut window = [[0.0f32; 5]; 5];
+            plane.sample_window(x, y, &mut window);
+            for (dy, row) in window.iter().enumerate() {
+                for (dx, &sample) in row.iter().enumerate() {
+                    let expected = plane.sample_clamped(x + dx as f64 - 2.0, y + dy as f64 - 2.0);
+                    assert!(
+                        (sample - expected).abs() < 1e-4,
+                        "({x}, {y}) + ({dx}, {dy}): {sample} vs {expected}"
+                    );
+                }
+            }
         }
     }
 }

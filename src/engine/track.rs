@@ -34,11 +34,16 @@ pub trait Tracker: Send + Sync {
 
 use super::image::Plane;
 
+/// Side of the square window each point is matched over (pixels at each pyramid level): a
+/// constant, so the window's arrays live on the stack and its loops are unrolled.
+const WINDOW_SIDE: usize = 9;
+
+/// One window's samples, row by row.
+type Window = [[f32; WINDOW_SIDE]; WINDOW_SIDE];
+
 /// Pyramidal Lucas–Kanade (Bouguet's formulation) with a forward–backward check.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LucasKanade {
-    /// Half size of the square window (pixels at each pyramid level).
-    pub half_window: usize,
     pub levels: usize,
     pub max_iterations: usize,
     /// A point is lost when tracking it forward then back misses its start by more (pixels).
@@ -51,7 +56,6 @@ pub struct LucasKanade {
 impl Default for LucasKanade {
     fn default() -> Self {
         Self {
-            half_window: 4,
             levels: 4,
             max_iterations: 12,
             forward_backward_px: 1.0,
@@ -128,14 +132,6 @@ impl LucasKanade {
         guess: (f64, f64),
     ) -> Option<(f64, f64)> {
         let levels = from.len().min(to.len());
-        let side = 2 * self.half_window + 1;
-        let area = (side * side) as f64;
-        let (mut values, mut grads_x, mut grads_y, mut moved) = (
-            Vec::with_capacity(side * side),
-            Vec::with_capacity(side * side),
-            Vec::with_capacity(side * side),
-            Vec::with_capacity(side * side),
-        );
         let top_scale = (1usize << (levels - 1)) as f64;
         let mut flow = (
             (guess.0 - point.0) / top_scale,
@@ -143,59 +139,13 @@ impl LucasKanade {
         );
         for level in (0..levels).rev() {
             let scale = (1usize << level) as f64;
-            let (px, py) = (point.0 / scale, point.1 / scale);
-            let source = &from[level];
-            let target = &to[level];
-            // Structure tensor and template of the window around the point in `from`.
-            // Windows may hang over the border at coarse levels: samples are clamped, and the
-            // final position check decides whether the point is still in the picture.
-            source
-                .image
-                .sample_window(px, py, self.half_window, &mut values);
-            source
-                .grad_x
-                .sample_window(px, py, self.half_window, &mut grads_x);
-            source
-                .grad_y
-                .sample_window(px, py, self.half_window, &mut grads_y);
-            let (mut gxx, mut gxy, mut gyy) = (0.0f64, 0.0f64, 0.0f64);
-            for (&ix, &iy) in grads_x.iter().zip(&grads_y) {
-                let (ix, iy) = (ix as f64, iy as f64);
-                gxx += ix * ix;
-                gxy += ix * iy;
-                gyy += iy * iy;
-            }
-            let determinant = gxx * gyy - gxy * gxy;
-            let trace = gxx + gyy;
-            let min_eigen = 0.5 * (trace - ((gxx - gyy).powi(2) + 4.0 * gxy * gxy).sqrt());
-            if min_eigen / area < self.min_eigenvalue || determinant <= 1e-12 {
+            let at = (point.0 / scale, point.1 / scale);
+            match self.refine_flow(&from[level], &to[level], at, flow) {
+                Some(refined) => flow = refined,
                 // Too flat to track here. A coarse level just passes its flow on; at full
                 // resolution the point is lost.
-                if level == 0 {
-                    return None;
-                }
-                flow = (flow.0 * 2.0, flow.1 * 2.0);
-                continue;
-            }
-            for _ in 0..self.max_iterations {
-                target
-                    .image
-                    .sample_window(px + flow.0, py + flow.1, self.half_window, &mut moved);
-                let (mut bx, mut by) = (0.0f64, 0.0f64);
-                for (((&value, &moved), &ix), &iy) in
-                    values.iter().zip(&moved).zip(&grads_x).zip(&grads_y)
-                {
-                    let difference = (value - moved) as f64;
-                    bx += difference * ix as f64;
-                    by += difference * iy as f64;
-                }
-                let step_x = (gyy * bx - gxy * by) / determinant;
-                let step_y = (gxx * by - gxy * bx) / determinant;
-                flow.0 += step_x;
-                flow.1 += step_y;
-                if step_x * step_x + step_y * step_y < 1e-4 {
-                    break;
-                }
+                None if level == 0 => return None,
+                None => {}
             }
             if level > 0 {
                 flow = (flow.0 * 2.0, flow.1 * 2.0);
@@ -210,6 +160,57 @@ impl LucasKanade {
         inside.then_some(result)
     }
 
+    /// The flow of the window around `(px, py)` (this level's pixels) from `source` to
+    /// `target`, refined from `flow` by Gauss–Newton steps; `None` where the window has too
+    /// little texture to track. Windows may hang over the border at coarse levels: samples are
+    /// clamped, and the final position check decides whether the point is still in the picture.
+    fn refine_flow(
+        &self,
+        source: &Level,
+        target: &Level,
+        (px, py): (f64, f64),
+        mut flow: (f64, f64),
+    ) -> Option<(f64, f64)> {
+        let (mut template, mut grads_x, mut grads_y, mut moved): (Window, Window, Window, Window) =
+            Default::default();
+        source.image.sample_window(px, py, &mut template);
+        source.grad_x.sample_window(px, py, &mut grads_x);
+        source.grad_y.sample_window(px, py, &mut grads_y);
+        let (template, grads_x, grads_y) = (
+            template.as_flattened(),
+            grads_x.as_flattened(),
+            grads_y.as_flattened(),
+        );
+        let (mut gxx, mut gxy, mut gyy) = (0.0f64, 0.0f64, 0.0f64);
+        for (&ix, &iy) in grads_x.iter().zip(grads_y) {
+            let (ix, iy) = (f64::from(ix), f64::from(iy));
+            gxx += ix * ix;
+            gxy += ix * iy;
+            gyy += iy * iy;
+        }
+        let determinant = gxx * gyy - gxy * gxy;
+        let trace = gxx + gyy;
+        let min_eigen = 0.5 * (trace - ((gxx - gyy).powi(2) + 4.0 * gxy * gxy).sqrt());
+        let area = (WINDOW_SIDE * WINDOW_SIDE) as f64;
+        if min_eigen / area < self.min_eigenvalue || determinant <= 1e-12 {
+            return None;
+        }
+        for _ in 0..self.max_iterations {
+            target
+                .image
+                .sample_window(px + flow.0, py + flow.1, &mut moved);
+            let (bx, by) = mismatch(template, moved.as_flattened(), grads_x, grads_y);
+            let step_x = (gyy * bx - gxy * by) / determinant;
+            let step_y = (gxx * by - gxy * bx) / determinant;
+            flow.0 += step_x;
+            flow.1 += step_y;
+            if step_x * step_x + step_y * step_y < 1e-4 {
+                break;
+            }
+        }
+        Some(flow)
+    }
+
     /// A point followed from one frame's pyramid to the next, or `None` when it fails the
     /// forward–backward check.
     fn step(&self, from: &[Level], to: &[Level], p: (f64, f64)) -> Option<(f64, f64)> {
@@ -218,6 +219,18 @@ impl LucasKanade {
         let miss = (back.0 - p.0).hypot(back.1 - p.1);
         (miss <= self.forward_backward_px).then_some(forward)
     }
+}
+
+/// The image mismatch vector `Σ (template − moved) · ∇template` over a window, summed in
+/// `f64` in the window's order.
+fn mismatch(template: &[f32], moved: &[f32], grads_x: &[f32], grads_y: &[f32]) -> (f64, f64) {
+    let (mut bx, mut by) = (0.0f64, 0.0f64);
+    for (((&value, &moved), &ix), &iy) in template.iter().zip(moved).zip(grads_x).zip(grads_y) {
+        let difference = f64::from(value - moved);
+        bx += difference * f64::from(ix);
+        by += difference * f64::from(iy);
+    }
+    (bx, by)
 }
 
 /// Frames whose pyramids are built at once (in parallel) and dropped once every point has
