@@ -140,9 +140,12 @@ impl YuvToRgb {
     /// `small` (16-bit planar YUV) into `rgb` (RGB24, the same size).
     fn convert(&self, small: &frame::Video, rgb: &mut frame::Video) {
         let (width, height) = (small.width() as usize, small.height() as usize);
-        // Each row's levels, centred (chroma) and scaled (luma), one per pixel.
-        let (mut luma, mut cb, mut cr) =
-            (vec![0.0f32; width], vec![0.0f32; width], vec![0.0; width]);
+        // Each row's levels, centred (chroma) and scaled (luma), one per pixel, then its
+        // channels; each step a plain loop over one row, which the compiler turns into vector
+        // instructions, and only the last interleaves the channels.
+        let row_of = || vec![0.0f32; width];
+        let (mut luma, mut cb, mut cr) = (row_of(), row_of(), row_of());
+        let mut channels = [vec![0u8; width], vec![0u8; width], vec![0u8; width]];
         let rgb_stride = rgb.stride(0);
         let out = rgb.data_mut(0);
         for (y, out_row) in out.chunks_mut(rgb_stride).take(height).enumerate() {
@@ -152,13 +155,19 @@ impl YuvToRgb {
             });
             Self::read_row(row(1), &mut cb, self.shared_chroma, |level| level - 128.0);
             Self::read_row(row(2), &mut cr, self.shared_chroma, |level| level - 128.0);
-            // Rounds half up; the cast clamps to 0..=255.
-            let to_u8 = |value: f32| (value + 0.5) as u8;
-            let pixels = out_row[..3 * width].chunks_exact_mut(3);
-            for (((pixel, l), u), v) in pixels.zip(&luma).zip(&cb).zip(&cr) {
-                pixel[0] = to_u8(l + self.cr_to_r * v);
-                pixel[1] = to_u8(l + self.cb_to_g * u + self.cr_to_g * v);
-                pixel[2] = to_u8(l + self.cb_to_b * u);
+            let [red, green, blue] = &mut channels;
+            for ((r, &l), &v) in red.iter_mut().zip(&luma).zip(&cr) {
+                *r = to_u8(l + self.cr_to_r * v);
+            }
+            for (((g, &l), &u), &v) in green.iter_mut().zip(&luma).zip(&cb).zip(&cr) {
+                *g = to_u8(l + self.cb_to_g * u + self.cr_to_g * v);
+            }
+            for ((b, &l), &u) in blue.iter_mut().zip(&luma).zip(&cb) {
+                *b = to_u8(l + self.cb_to_b * u);
+            }
+            let (pixels, _) = out_row[..3 * width].as_chunks_mut::<3>();
+            for (((pixel, &r), &g), &b) in pixels.iter_mut().zip(&*red).zip(&*green).zip(&*blue) {
+                *pixel = [r, g, b];
             }
         }
     }
@@ -166,17 +175,27 @@ impl YuvToRgb {
     /// One row of 16-bit little-endian samples as 8-bit levels through `map`, into `row`
     /// (`shared`: each sample serves two pixels).
     fn read_row(bytes: &[u8], row: &mut [f32], shared: bool, map: impl Fn(f32) -> f32) {
-        let level = |pair: &[u8]| map(f32::from(u16::from_le_bytes([pair[0], pair[1]])) / 256.0);
+        let (samples, _) = bytes.as_chunks::<2>();
+        let level = |pair: &[u8; 2]| map(f32::from(u16::from_le_bytes(*pair)) / 256.0);
         if shared {
-            for (pixels, pair) in row.chunks_mut(2).zip(bytes.chunks_exact(2)) {
-                pixels.fill(level(pair));
+            let (pairs, odd) = row.as_chunks_mut::<2>();
+            for (pixels, sample) in pairs.iter_mut().zip(samples) {
+                *pixels = [level(sample); 2];
+            }
+            if let (Some(last), Some(sample)) = (odd.first_mut(), samples.get(pairs.len())) {
+                *last = level(sample);
             }
         } else {
-            for (pixel, pair) in row.iter_mut().zip(bytes.chunks_exact(2)) {
-                *pixel = level(pair);
+            for (pixel, sample) in row.iter_mut().zip(samples) {
+                *pixel = level(sample);
             }
         }
     }
+}
+
+/// An 8-bit level from a value on the 0..255 scale: rounds half up, and the cast clamps.
+fn to_u8(value: f32) -> u8 {
+    (value + 0.5) as u8
 }
 
 pub(super) fn pixel_name(format: Pixel) -> &'static str {
