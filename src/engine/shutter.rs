@@ -335,26 +335,28 @@ fn sector_shift(
     let half = SECTOR_HALF_WIDTH as isize;
     let window: Vec<f64> = (-half..=half).map(|k| at(earlier, k)).collect();
     let window = centred(&window)?;
+    // Every sample of `later` any shift reaches, unwrapped once: `reached[k + m + reach +
+    // half]` is its sample at offset `k + m` (no wrap-around worked out per product).
+    let reach = max_shift as isize;
+    let reached: Vec<f64> = (-(reach + half)..=reach + half)
+        .map(|offset| at(later, offset))
+        .collect();
+    let width = window.len();
     // The window sums slide along with the shift: the match is the dot product with the
     // unit, zero-mean `window` over the other window's spread (its mean drops out).
-    let reach = max_shift as isize;
-    let count = (2 * half + 1) as f64;
-    let (mut sum, mut squares) = (-half..=half)
-        .map(|k| at(later, k - reach))
-        .fold((0.0, 0.0), |(s, q), v| (s + v, q + v * v));
+    let count = width as f64;
+    let (mut sum, mut squares) = reached[..width]
+        .iter()
+        .fold((0.0, 0.0), |(s, q), &v| (s + v, q + v * v));
     let mut scores = Vec::with_capacity(2 * max_shift + 1);
-    for m in -reach..=reach {
-        if m > -reach {
-            let (gone, new) = (at(later, m - 1 - half), at(later, m + half));
+    for (start, under) in reached.windows(width).enumerate() {
+        if start > 0 {
+            let (gone, new) = (reached[start - 1], under[width - 1]);
             sum += new - gone;
             squares += new * new - gone * gone;
         }
         let spread = squares - sum * sum / count;
-        let dot: f64 = window
-            .iter()
-            .zip(-half..=half)
-            .map(|(a, k)| a * at(later, k + m))
-            .sum();
+        let dot: f64 = window.iter().zip(under).map(|(a, v)| a * v).sum();
         scores.push(if spread > 1e-9 {
             dot / spread.sqrt()
         } else {
