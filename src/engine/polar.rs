@@ -192,11 +192,16 @@ impl<'a> PairTransform<'a> {
         self.fft
             .process_with_scratch(&mut self.buffer, &mut self.scratch);
         let z = &self.buffer;
-        let mirror = |k: usize| z[(n - k) % n].conj();
-        let spectrum_a = (0..=n / 2).map(|k| (z[k] + mirror(k)) * 0.5).collect();
-        let spectrum_b = (0..=n / 2)
-            .map(|k| (z[k] - mirror(k)) * Complex32::new(0.0, -0.5))
-            .collect();
+        let half = n / 2;
+        // Frequency k and its mirror n − k (0 is its own): the mirrors, read backwards.
+        let mirrors = std::iter::once(z[0]).chain(z[n - half..].iter().rev().copied());
+        let (mut spectrum_a, mut spectrum_b) =
+            (Vec::with_capacity(half + 1), Vec::with_capacity(half + 1));
+        for (&here, mirror) in z[..=half].iter().zip(mirrors) {
+            let mirror = mirror.conj();
+            spectrum_a.push((here + mirror) * 0.5);
+            spectrum_b.push((here - mirror) * Complex32::new(0.0, -0.5));
+        }
         (spectrum_a, spectrum_b)
     }
 }
