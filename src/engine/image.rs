@@ -109,34 +109,59 @@ impl Plane {
     }
 
     /// Halves each side after a 5-tap binomial blur (one Gaussian pyramid level), so detail
-    /// finer than the new sampling does not alias into false motion.
+    /// finer than the new sampling does not alias into false motion. Pixels beyond the border
+    /// are taken as the border's; away from it no index is clamped, and the vertical pass runs
+    /// along whole rows (a loop the compiler turns into vector instructions).
     pub fn half(&self) -> Plane {
-        const TAPS: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
         let (w, h) = (self.width, self.height);
         let width = (w / 2).max(1);
         let height = (h / 2).max(1);
         // Horizontal pass at the decimated columns, then the vertical pass at decimated rows.
         let mut rows = Plane::new(width, h);
-        for y in 0..h {
-            for x in 0..width {
+        for (row, out) in self
+            .data
+            .chunks_exact(w)
+            .zip(rows.data.chunks_exact_mut(width))
+        {
+            for (x, value) in out.iter_mut().enumerate() {
                 let mut sum = 0.0;
-                for (k, tap) in TAPS.iter().enumerate() {
-                    let sx = (2 * x as isize + k as isize - 2).clamp(0, w as isize - 1) as usize;
-                    sum += tap * self.data[y * w + sx];
+                if 2 * x >= 2 && 2 * x + 2 < w {
+                    for (tap, v) in HALF_TAPS.iter().zip(&row[2 * x - 2..2 * x + 3]) {
+                        sum += tap * v;
+                    }
+                } else {
+                    for (k, tap) in HALF_TAPS.iter().enumerate() {
+                        sum += tap * row[clamped(2 * x + k, w)];
+                    }
                 }
-                rows.data[y * width + x] = sum;
+                *value = sum;
             }
         }
-        Plane::from_fn(width, height, |x, y| {
-            TAPS.iter()
-                .enumerate()
-                .map(|(k, tap)| {
-                    let sy = (2 * y as isize + k as isize - 2).clamp(0, h as isize - 1) as usize;
-                    tap * rows.data[sy * width + x]
-                })
-                .sum()
-        })
+        // The vertical pass adds its five products as `Iterator::sum` does, from its neutral
+        // element: the pyramid's values stay what they were when it was written so.
+        let neutral: f32 = std::iter::empty::<f32>().sum();
+        let mut out = Plane::new(width, height);
+        for (y, out_row) in out.data.chunks_exact_mut(width).enumerate() {
+            let source = |k: usize| &rows.data[clamped(2 * y + k, h) * width..][..width];
+            let taps = [0, 1, 2, 3, 4].map(source);
+            for (x, value) in out_row.iter_mut().enumerate() {
+                let mut sum = neutral;
+                for (tap, row) in HALF_TAPS.iter().zip(&taps) {
+                    sum += tap * row[x];
+                }
+                *value = sum;
+            }
+        }
+        out
     }
+}
+
+/// The 5-tap binomial blur of [`Plane::half`].
+const HALF_TAPS: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
+
+/// Index `shifted − 2` clamped into `0..len` (a tap two before its centre, at the border).
+fn clamped(shifted: usize, len: usize) -> usize {
+    shifted.saturating_sub(2).min(len - 1)
 }
 
 /// Bilinear sample at `(x, y)` of a `width × height` picture whose pixel `i` (row-major) is
@@ -296,6 +321,22 @@ impl Frame {
 #[cfg(test)]
 mod tests {
     use super::Plane;
+
+    #[test]
+    fn halving_keeps_a_flat_picture_and_a_ramp_and_clamps_at_the_border() {
+        let flat = Plane::from_fn(11, 7, |_, _| 7.0).half();
+        assert_eq!((flat.width, flat.height), (5, 3));
+        assert!(flat.data.iter().all(|&v| v == 7.0), "{:?}", flat.data);
+        // A ramp along x: pixel x of the half is the blur of 2x − 2..=2x + 2, which is 2x away
+        // from the border; at x = 0 the clamped taps read 0, 0, 0, 1, 2.
+        let ramp = Plane::from_fn(11, 7, |x, _| x as f32).half();
+        for y in 0..3 {
+            assert_eq!(ramp.get(0, y), (4.0 + 2.0) / 16.0);
+            for x in 1..5 {
+                assert_eq!(ramp.get(x, y), 2.0 * x as f32, "({x}, {y})");
+            }
+        }
+    }
 
     #[test]
     fn a_window_holds_the_bilinear_samples_inside_and_at_the_border() {

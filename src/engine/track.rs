@@ -93,24 +93,25 @@ fn build_pyramid(gray: &Plane, levels: usize) -> Vec<Level<'_>> {
 }
 
 /// Scharr derivatives (divided by 32 so they are per pixel), pixels beyond the border taken
-/// as the border's. Rows are walked as slices with the neighbours' indices clamped, rather
-/// than each sample clamped through a closure: the same sums, a good deal faster.
+/// as the border's. Rows are walked as slices: inside a row each neighbour column is a slice
+/// of its own (a loop the compiler turns into vector instructions), and only the two end
+/// pixels clamp their neighbours' indices.
 fn gradients(image: &Plane) -> (Plane, Plane) {
     let (w, h) = (image.width, image.height);
-    let (mut gx, mut gy) = (Vec::with_capacity(w * h), Vec::with_capacity(w * h));
+    let (mut gx, mut gy) = (vec![0.0f32; w * h], vec![0.0f32; w * h]);
     let row = |y: usize| &image.data[y * w..(y + 1) * w];
-    for y in 0..h {
-        let (up, here, down) = (row(y.saturating_sub(1)), row(y), row((y + 1).min(h - 1)));
-        for x in 0..w {
-            let (l, r) = (x.saturating_sub(1), (x + 1).min(w - 1));
-            gx.push(
-                (3.0 * (up[r] - up[l]) + 10.0 * (here[r] - here[l]) + 3.0 * (down[r] - down[l]))
-                    / 32.0,
-            );
-            gy.push(
-                (3.0 * (down[l] - up[l]) + 10.0 * (down[x] - up[x]) + 3.0 * (down[r] - up[r]))
-                    / 32.0,
-            );
+    for (y, (gx_row, gy_row)) in gx
+        .chunks_exact_mut(w)
+        .zip(gy.chunks_exact_mut(w))
+        .enumerate()
+    {
+        let rows = [row(y.saturating_sub(1)), row(y), row((y + 1).min(h - 1))];
+        if w > 2 {
+            scharr_inside(rows, &mut gx_row[1..w - 1], &mut gy_row[1..w - 1]);
+        }
+        for x in [0, w - 1] {
+            let (dx, dy) = scharr_at(rows, x.saturating_sub(1), x, (x + 1).min(w - 1));
+            (gx_row[x], gy_row[x]) = (dx, dy);
         }
     }
     let plane = |data| Plane {
@@ -119,6 +120,34 @@ fn gradients(image: &Plane) -> (Plane, Plane) {
         data,
     };
     (plane(gx), plane(gy))
+}
+
+/// The Scharr derivatives at column `x` of the middle row of `[up, here, down]`, with `l` and
+/// `r` the columns left and right of it.
+fn scharr_at([up, here, down]: [&[f32]; 3], l: usize, x: usize, r: usize) -> (f32, f32) {
+    (
+        (3.0 * (up[r] - up[l]) + 10.0 * (here[r] - here[l]) + 3.0 * (down[r] - down[l])) / 32.0,
+        (3.0 * (down[l] - up[l]) + 10.0 * (down[x] - up[x]) + 3.0 * (down[r] - up[r])) / 32.0,
+    )
+}
+
+/// [`scharr_at`] for every column but the two ends, into `gx` and `gy` (one shorter than
+/// the row at each end).
+fn scharr_inside([up, here, down]: [&[f32]; 3], gx: &mut [f32], gy: &mut [f32]) {
+    let n = gx.len();
+    let (up_l, up_x, up_r) = (&up[..n], &up[1..=n], &up[2..n + 2]);
+    let (here_l, here_r) = (&here[..n], &here[2..n + 2]);
+    let (down_l, down_x, down_r) = (&down[..n], &down[1..=n], &down[2..n + 2]);
+    for i in 0..n {
+        gx[i] = (3.0 * (up_r[i] - up_l[i])
+            + 10.0 * (here_r[i] - here_l[i])
+            + 3.0 * (down_r[i] - down_l[i]))
+            / 32.0;
+        gy[i] = (3.0 * (down_l[i] - up_l[i])
+            + 10.0 * (down_x[i] - up_x[i])
+            + 3.0 * (down_r[i] - up_r[i]))
+            / 32.0;
+    }
 }
 
 impl LucasKanade {
@@ -313,6 +342,22 @@ mod tests {
             t_s: 0.0,
             colour: Colour::Opponent([Plane::new(width, height), Plane::new(width, height)]),
             gray,
+        }
+    }
+
+    #[test]
+    fn gradients_of_a_plane_are_its_slopes_and_half_of_them_at_the_border() {
+        let (gx, gy) = gradients(&Plane::from_fn(9, 6, |x, y| {
+            2.0 * x as f32 + 3.0 * y as f32
+        }));
+        for y in 0..6 {
+            for x in 0..9 {
+                // A border pixel is its own outer neighbour, so only one step of the slope shows.
+                let x_span = if x == 0 || x == 8 { 0.5 } else { 1.0 };
+                let y_span = if y == 0 || y == 5 { 0.5 } else { 1.0 };
+                assert_eq!(gx.get(x, y), 2.0 * x_span, "gx ({x}, {y})");
+                assert_eq!(gy.get(x, y), 3.0 * y_span, "gy ({x}, {y})");
+            }
         }
     }
 
