@@ -297,14 +297,25 @@ impl Frame {
         [Channel::Stored(&self.gray), self.chroma(0), self.chroma(1)]
     }
 
-    /// This frame minus `earlier`, channel by channel: what changed between them.
+    /// This frame minus `earlier`, channel by channel: what changed between them. Each row
+    /// of both is read with [`Channel::values_into`] and subtracted as a whole (loops that
+    /// vectorise), not pixel by pixel through [`Channel::at`].
     pub fn minus(&self, earlier: &Frame) -> Frame {
         let subtract = |a: Channel, b: Channel| {
             let (width, height) = a.size();
+            let mut data = vec![0.0; width * height];
+            let mut subtrahend = vec![0.0; width];
+            for (y, row) in data.chunks_exact_mut(width).enumerate() {
+                a.values_into(y * width, row);
+                b.values_into(y * width, &mut subtrahend);
+                for (value, &earlier) in row.iter_mut().zip(&subtrahend) {
+                    *value -= earlier;
+                }
+            }
             Plane {
                 width,
                 height,
-                data: (0..width * height).map(|i| a.at(i) - b.at(i)).collect(),
+                data,
             }
         };
         Frame {
@@ -320,7 +331,34 @@ impl Frame {
 
 #[cfg(test)]
 mod tests {
-    use super::Plane;
+    use super::{Colour, Frame, Plane};
+
+    #[test]
+    fn a_frame_minus_an_earlier_one_is_the_change_of_each_channel() {
+        let (width, height) = (7, 3);
+        let frame = |t_s: f64, shift: usize| {
+            let level = |x: usize, y: usize, k: usize| ((x * 5 + y * 11 + shift * k) % 200) as u8;
+            let plane = |k: usize| (0..width * height).map(move |i| level(i % width, i / width, k));
+            Frame {
+                t_s,
+                gray: Plane::from_fn(width, height, |x, y| f32::from(level(x, y, 1))),
+                colour: Colour::BlueRed([plane(2).collect(), plane(3).collect()]),
+            }
+        };
+        let (earlier, later) = (frame(1.0, 0), frame(1.5, 9));
+        let change = later.minus(&earlier);
+        assert_eq!(change.t_s, 1.25);
+        let (before, after) = (earlier.channels(), later.channels());
+        for (channel, changed) in change.channels().iter().enumerate() {
+            for i in 0..width * height {
+                let expected = after[channel].at(i) - before[channel].at(i);
+                assert_eq!(changed.at(i), expected, "channel {channel}, pixel {i}");
+            }
+        }
+        // Opponent channels: B − Y then R − Y, changed by 9·(2 − 1) and 9·(3 − 1) here.
+        assert_eq!(change.chroma(0).at(0), 9.0);
+        assert_eq!(change.chroma(1).at(0), 18.0);
+    }
 
     #[test]
     fn halving_keeps_a_flat_picture_and_a_ramp_and_clamps_at_the_border() {
