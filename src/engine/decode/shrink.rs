@@ -193,9 +193,20 @@ impl YuvToRgb {
     }
 }
 
-/// An 8-bit level from a value on the 0..255 scale: rounds half up, and the cast clamps.
+/// An 8-bit level from a value on the 0..255 scale: rounds half up, and saturates as `as u8`
+/// does (NaN and anything below 0 to 0, anything above 255 to 255). The saturating cast
+/// compiles to one scalar conversion per pixel, with NaN and range checks; clamped first, the
+/// value converts unchecked, and a row of them turns into vector instructions.
 fn to_u8(value: f32) -> u8 {
-    (value + 0.5) as u8
+    let shifted = value + 0.5;
+    let clamped = if shifted >= 0.0 {
+        shifted.min(255.0)
+    } else {
+        0.0
+    };
+    // SAFETY: `clamped` is finite and within 0..=255 (NaN fails the comparison and becomes 0;
+    // `min` takes +∞ to 255), so it fits an i32 and its truncation a u8.
+    unsafe { clamped.to_int_unchecked::<i32>() as u8 }
 }
 
 pub(super) fn pixel_name(format: Pixel) -> &'static str {
@@ -366,6 +377,24 @@ mod tests {
                 worst <= tolerance,
                 "{format:?} {space:?} {range:?} {out:?}: {worst} levels apart"
             );
+        }
+    }
+
+    #[test]
+    fn levels_round_half_up_and_saturate() {
+        let cases = [
+            (127.49, 127),
+            (127.5, 128),
+            (254.6, 255),
+            (300.0, 255),
+            (-0.4, 0),
+            (-3.0, 0),
+            (f32::NAN, 0),
+            (f32::INFINITY, 255),
+            (f32::NEG_INFINITY, 0),
+        ];
+        for (value, level) in cases {
+            assert_eq!(to_u8(value), level, "{value}");
         }
     }
 
