@@ -186,8 +186,19 @@ impl<'a> PairTransform<'a> {
     /// The half spectra of `a` and `b` (`b` empty: zeros, and its spectrum is zero).
     fn half_spectra(&mut self, a: &[f32], b: &[f32]) -> (Vec<Complex32>, Vec<Complex32>) {
         let n = self.buffer.len();
-        for (j, slot) in self.buffer.iter_mut().enumerate() {
-            *slot = Complex32::new(a[j], b.get(j).copied().unwrap_or(0.0));
+        assert!(
+            a.len() == n && (b.is_empty() || b.len() == n),
+            "a ring has n samples"
+        );
+        // Zipped rather than indexed, so the packing runs without a check per sample.
+        if b.is_empty() {
+            for (slot, &x) in self.buffer.iter_mut().zip(a) {
+                *slot = Complex32::new(x, 0.0);
+            }
+        } else {
+            for ((slot, &x), &y) in self.buffer.iter_mut().zip(a).zip(b) {
+                *slot = Complex32::new(x, y);
+            }
         }
         self.fft
             .process_with_scratch(&mut self.buffer, &mut self.scratch);
@@ -243,24 +254,24 @@ impl TapTable {
     }
 }
 
-/// Bilinear samples of the three channels `read(i)` gives at pixel `i`, at every tap, into
-/// `signals` (ring by ring, channel by channel; NaN off the picture): `width` pixels a row,
-/// `n` samples a ring.
+/// Bilinear samples of the three channels `read_pair(i)` gives at pixel `i` and its right
+/// neighbour, at every tap, into `signals` (ring by ring, channel by channel; NaN off the
+/// picture): `width` pixels a row, `n` samples a ring.
 fn sample_rings(
     taps: &TapTable,
     (width, n): (usize, usize),
     signals: &mut [f32],
-    read: impl Fn(usize) -> [f32; 3],
+    read_pair: impl Fn(usize) -> [[f32; 3]; 2],
 ) {
     for (ring_taps, rows) in taps.taps.chunks(n).zip(signals.chunks_exact_mut(3 * n)) {
         let (luma, colour) = rows.split_at_mut(n);
         let (blue, red) = colour.split_at_mut(n);
-        for (j, tap) in ring_taps.iter().enumerate() {
+        let outputs = luma.iter_mut().zip(blue.iter_mut()).zip(red.iter_mut());
+        for (tap, ((luma, blue), red)) in ring_taps.iter().zip(outputs) {
             let values = match tap {
                 Some(Tap { index, fx, fy }) => {
                     let (i, fx, fy) = (*index, *fx, *fy);
-                    let (a, b) = (read(i), read(i + 1));
-                    let (c, d) = (read(i + width), read(i + width + 1));
+                    let ([a, b], [c, d]) = (read_pair(i), read_pair(i + width));
                     std::array::from_fn(|k| {
                         let top = a[k] + (b[k] - a[k]) * fx;
                         let bottom = c[k] + (d[k] - c[k]) * fx;
@@ -269,8 +280,27 @@ fn sample_rings(
                 }
                 None => [f32::NAN; 3],
             };
-            [luma[j], blue[j], red[j]] = values;
+            [*luma, *blue, *red] = values;
         }
+    }
+}
+
+/// [`sample_rings`] on `frame`'s luma and opponent colour, however the colour is kept.
+fn sample_frame(taps: &TapTable, frame: &Frame, n: usize, signals: &mut [f32]) {
+    let luma = &frame.gray.data;
+    // One pass over the taps reads all three channels: matching on how the colour is
+    // kept once per frame, not once per pixel read, lets the loop be compiled for each.
+    match &frame.colour {
+        // A pixel and its neighbour are read as one two-sample slice of each plane: one
+        // bounds check a plane instead of one a pixel.
+        Colour::BlueRed([blue, red]) => sample_rings(taps, (frame.width(), n), signals, |i| {
+            let (y, b, r) = (&luma[i..i + 2], &blue[i..i + 2], &red[i..i + 2]);
+            std::array::from_fn(|j| [y[j], f32::from(b[j]) - y[j], f32::from(r[j]) - y[j]])
+        }),
+        Colour::Opponent([blue, red]) => sample_rings(taps, (frame.width(), n), signals, |i| {
+            let (y, b, r) = (&luma[i..i + 2], &blue.data[i..i + 2], &red.data[i..i + 2]);
+            std::array::from_fn(|j| [y[j], b[j], r[j]])
+        }),
     }
 }
 
@@ -363,18 +393,7 @@ impl PolarCorrelator {
         };
         // Every ring and channel, weighted and centred, at index `3·ring + channel`.
         let mut signals = vec![0.0f32; 3 * self.grid.rings * n];
-        let luma = &frame.gray.data;
-        // One pass over the taps reads all three channels: matching on how the colour is
-        // kept once per frame, not once per pixel read, lets the loop be compiled for each.
-        match &frame.colour {
-            Colour::BlueRed([blue, red]) => sample_rings(taps, (width, n), &mut signals, |i| {
-                let y = luma[i];
-                [y, f32::from(blue[i]) - y, f32::from(red[i]) - y]
-            }),
-            Colour::Opponent([blue, red]) => sample_rings(taps, (width, n), &mut signals, |i| {
-                [luma[i], blue.data[i], red.data[i]]
-            }),
-        }
+        sample_frame(taps, frame, n, &mut signals);
         for (ring, rows) in signals.chunks_exact_mut(3 * n).enumerate() {
             // Outer rings carry more angular information per degree.
             let radius_weight = (ring_radius(&self.grid, ring) / self.grid.radius_px) as f32;
@@ -619,6 +638,68 @@ fn relative_at(autocorrelation: &[f64], deg: f64) -> f64 {
 mod tests {
     use super::*;
     use crate::engine::image::{Colour, Plane};
+
+    #[test]
+    fn ring_samples_are_bilinear_in_every_channel_and_nan_off_the_picture() {
+        // Planes that are linear in x and y, which bilinear interpolation reproduces exactly;
+        // the 8-bit blue and red are whole levels, so both layouts hold the same picture.
+        let (width, height) = (5, 4);
+        let luma = |x: f64, y: f64| 10.0 + 2.0 * x + 3.0 * y;
+        let blue = |x: f64, y: f64| 40.0 + 4.0 * x + y;
+        let red = |x: f64, y: f64| 90.0 - 5.0 * x + 6.0 * y;
+        let plane = |f: &dyn Fn(f64, f64) -> f64| {
+            Plane::from_fn(width, height, |x, y| f(x as f64, y as f64) as f32)
+        };
+        let gray = plane(&luma);
+        let levels = |f: &dyn Fn(f64, f64) -> f64| plane(f).data.iter().map(|&v| v as u8).collect();
+        let minus_luma = |f: &dyn Fn(f64, f64) -> f64| {
+            let difference = move |x, y| f(x, y) - luma(x, y);
+            plane(&difference)
+        };
+        let colours = [
+            Colour::BlueRed([levels(&blue), levels(&red)]),
+            Colour::Opponent([minus_luma(&blue), minus_luma(&red)]),
+        ];
+        // Two rings of three samples; the last of each falls off the picture.
+        let positions = [
+            (0.5, 0.25),
+            (3.75, 2.5),
+            (4.2, 1.0),
+            (0.0, 0.0),
+            (2.0, 2.999),
+            (1.0, -0.1),
+        ];
+        let taps = TapTable::new(&positions, 3, width, height);
+        assert_eq!(taps.valid, vec![2, 2]);
+        for colour in colours {
+            let frame = Frame {
+                t_s: 0.0,
+                gray: gray.clone(),
+                colour,
+            };
+            let mut signals = vec![0.0f32; 2 * 3 * 3];
+            sample_frame(&taps, &frame, 3, &mut signals);
+            for (sample, &(x, y)) in positions.iter().enumerate() {
+                let (ring, j) = (sample / 3, sample % 3);
+                let read = |channel: usize| signals[(3 * ring + channel) * 3 + j];
+                if j == 2 {
+                    assert!(
+                        (0..3).all(|c| read(c).is_nan()),
+                        "sample {sample} is off the picture"
+                    );
+                    continue;
+                }
+                let expected = [luma(x, y), blue(x, y) - luma(x, y), red(x, y) - luma(x, y)];
+                for (channel, want) in expected.into_iter().enumerate() {
+                    let got = read(channel) as f64;
+                    assert!(
+                        (got - want).abs() < 1e-4,
+                        "sample {sample} channel {channel}: {got} vs {want}"
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn two_real_signals_share_one_transform() {
