@@ -3,6 +3,7 @@
 //! measured by FFT cross-correlation with sub-bin peak refinement. Unlike point tracking this
 //! does not care how far a point moves between frames, only how far the whole pattern turns.
 
+use std::cell::RefCell;
 use std::f64::consts::PI;
 use std::sync::{Arc, Mutex, OnceLock};
 
@@ -331,6 +332,12 @@ fn normalise(row: &mut [f32], valid: usize, weight: f32) {
     }
 }
 
+thread_local! {
+    /// Each thread's ring samples for [`PolarCorrelator::spectra`], kept from frame to frame:
+    /// zeroing a fresh 200 kB buffer for every frame cost more than filling it.
+    static SIGNALS: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
 /// A peak of a circular correlation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Peak {
@@ -391,19 +398,33 @@ impl PolarCorrelator {
                 &fresh
             }
         };
-        // Every ring and channel, weighted and centred, at index `3·ring + channel`.
-        let mut signals = vec![0.0f32; 3 * self.grid.rings * n];
-        sample_frame(taps, frame, n, &mut signals);
+        SIGNALS.with_borrow_mut(|signals| {
+            // Every ring and channel, weighted and centred, at index `3·ring + channel`. Every
+            // slot is written for each frame, so the thread's buffer is reused without zeroing.
+            signals.resize(3 * self.grid.rings * n, 0.0);
+            sample_frame(taps, frame, n, signals);
+            self.normalise_rings(signals, &taps.valid);
+            self.transform_rings(signals)
+        })
+    }
+
+    /// Centres every ring's channels and weights them (see [`normalise`]).
+    fn normalise_rings(&self, signals: &mut [f32], valid: &[usize]) {
+        let n = self.grid.angles;
         for (ring, rows) in signals.chunks_exact_mut(3 * n).enumerate() {
             // Outer rings carry more angular information per degree.
             let radius_weight = (ring_radius(&self.grid, ring) / self.grid.radius_px) as f32;
             for (row, channel_weight) in rows.chunks_exact_mut(n).zip(CHANNEL_WEIGHTS) {
-                normalise(row, taps.valid[ring], channel_weight * radius_weight);
+                normalise(row, valid[ring], channel_weight * radius_weight);
             }
         }
+    }
+
+    /// The half spectra of every row of `signals`, two rows a transform.
+    fn transform_rings(&self, signals: &[f32]) -> PolarSpectra {
         let mut transform = PairTransform::new(&self.forward);
         let mut spectra = Vec::with_capacity(3 * self.grid.rings);
-        let mut rows = signals.chunks_exact(n);
+        let mut rows = signals.chunks_exact(self.grid.angles);
         while let Some(a) = rows.next() {
             match rows.next() {
                 Some(b) => {
