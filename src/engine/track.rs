@@ -122,31 +122,39 @@ fn gradients(image: &Plane) -> (Plane, Plane) {
     (plane(gx), plane(gy))
 }
 
-/// The Scharr derivatives at column `x` of the middle row of `[up, here, down]`, with `l` and
-/// `r` the columns left and right of it.
-fn scharr_at([up, here, down]: [&[f32]; 3], l: usize, x: usize, r: usize) -> (f32, f32) {
+/// The Scharr derivatives (per pixel) of a pixel from its neighbours: the rows above and
+/// below at the columns left of it, at it and right of it, and its own row left and right.
+#[inline(always)]
+fn scharr([ul, ux, ur]: [f32; 3], [hl, hr]: [f32; 2], [dl, dx, dr]: [f32; 3]) -> (f32, f32) {
     (
-        (3.0 * (up[r] - up[l]) + 10.0 * (here[r] - here[l]) + 3.0 * (down[r] - down[l])) / 32.0,
-        (3.0 * (down[l] - up[l]) + 10.0 * (down[x] - up[x]) + 3.0 * (down[r] - up[r])) / 32.0,
+        (3.0 * (ur - ul) + 10.0 * (hr - hl) + 3.0 * (dr - dl)) / 32.0,
+        (3.0 * (dl - ul) + 10.0 * (dx - ux) + 3.0 * (dr - ur)) / 32.0,
     )
 }
 
-/// [`scharr_at`] for every column but the two ends, into `gx` and `gy` (one shorter than
-/// the row at each end).
+/// [`scharr`] at column `x` of the middle row of `[up, here, down]`, with `l` and `r` the
+/// columns left and right of it.
+fn scharr_at([up, here, down]: [&[f32]; 3], l: usize, x: usize, r: usize) -> (f32, f32) {
+    scharr(
+        [up[l], up[x], up[r]],
+        [here[l], here[r]],
+        [down[l], down[x], down[r]],
+    )
+}
+
+/// [`scharr`] for every column but the two ends, into `gx` and `gy` (one shorter than the
+/// row at each end): each neighbour column is a slice of its own, so the loop vectorises.
 fn scharr_inside([up, here, down]: [&[f32]; 3], gx: &mut [f32], gy: &mut [f32]) {
     let n = gx.len();
     let (up_l, up_x, up_r) = (&up[..n], &up[1..=n], &up[2..n + 2]);
     let (here_l, here_r) = (&here[..n], &here[2..n + 2]);
     let (down_l, down_x, down_r) = (&down[..n], &down[1..=n], &down[2..n + 2]);
     for i in 0..n {
-        gx[i] = (3.0 * (up_r[i] - up_l[i])
-            + 10.0 * (here_r[i] - here_l[i])
-            + 3.0 * (down_r[i] - down_l[i]))
-            / 32.0;
-        gy[i] = (3.0 * (down_l[i] - up_l[i])
-            + 10.0 * (down_x[i] - up_x[i])
-            + 3.0 * (down_r[i] - up_r[i]))
-            / 32.0;
+        (gx[i], gy[i]) = scharr(
+            [up_l[i], up_x[i], up_r[i]],
+            [here_l[i], here_r[i]],
+            [down_l[i], down_x[i], down_r[i]],
+        );
     }
 }
 
