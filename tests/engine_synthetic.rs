@@ -745,6 +745,48 @@ fn a_picture_the_rolling_shutter_shears_past_following_is_not_answered_ok() {
 }
 
 #[test]
+fn a_shear_no_walk_climbs_to_is_found_on_a_grid_and_picks_the_alias() {
+    // A textured disc at 1080 RPM, 30 fps: 216°/frame, which the frames show as 144°/frame
+    // backwards (720 RPM). Read out over 20 ms it turns 130° from the top row to the bottom
+    // one. A fine texture matches itself only near that shear, so a walk from none never
+    // reaches it, and the sheared frames showed 154°/frame: the candidates were 772 and 1028
+    // RPM, the truth not among them. Found on a grid, the shear's sense rules out the
+    // backward rungs and 1080 RPM leads (2880 RPM over a 7.5 ms readout stays listed); a
+    // range holding the truth settles it.
+    let spec = SynthSpec {
+        width: 640,
+        height: 480,
+        frames: 90,
+        readout_s: 0.02,
+        pattern: texture(1),
+        background_seed: 2,
+        ..base(1080.0)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    assert!(relative_error(&m, 1080.0) < 0.002, "1080 RPM leads: {m:?}");
+    assert!(rank(&m, 720.0) > Some(0), "{:?}", m.candidates);
+    let turn = m
+        .diagnostics
+        .rolling_shutter_turn_deg
+        .expect("a shear undone");
+    let truth = 1080.0 * 6.0 * 0.02;
+    assert!(
+        (turn.abs() - truth).abs() < 0.1 * truth,
+        "{turn}° for {truth}°"
+    );
+    let hinted = measure(
+        &spec,
+        &MeasureOptions {
+            expected_rpm: Some(RpmRange::new(810.0, 1350.0).unwrap()),
+            ..MeasureOptions::default()
+        },
+    );
+    assert_eq!(hinted.status, Status::Ok, "{hinted:?}");
+    assert!(relative_error(&hinted, 1080.0) < 0.002, "{hinted:?}");
+}
+
+#[test]
 fn a_range_does_not_settle_a_turn_the_rolling_shutter_pulled() {
     // The same disc at 640×480 over 90 frames: the shear pulls the frames' turn to 154° a
     // frame (backwards, for 144°), and a range holding the truth picked the rung nearest the

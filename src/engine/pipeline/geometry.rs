@@ -151,6 +151,7 @@ impl<'a> Judge<'a> {
             readout: readout?,
             unsheared_score: best.score,
             rate_deg_s: best.rough_rate()?,
+            fold_deg: best.outcome.fold_deg,
         })
     }
 
@@ -244,7 +245,7 @@ impl<'a> Judge<'a> {
 }
 
 /// The sheared branch's best geometry where it keeps the speed of the unsheared one (see
-/// [`FoundShear::keeps_speed`]), else the unsheared one.
+/// [`FoundShear::keeps_speed`]) or the shear sets the speed, else the unsheared one.
 fn unsheared_or_sheared(
     unsheared: GeometryAttempt,
     sheared: Option<(Judge<'_>, FoundShear)>,
@@ -254,7 +255,9 @@ fn unsheared_or_sheared(
     };
     let keeps_speed = |a: &GeometryAttempt| a.rough_rate().is_some_and(|r| found.keeps_speed(r));
     match branch.best {
-        Some(best) if keeps_speed(&best) && keeps_speed(&unsheared) => (best, Some(found.shear)),
+        Some(best) if keeps_speed(&best) && (found.sets_speed || keeps_speed(&unsheared)) => {
+            (best, Some(found.shear))
+        }
         _ => (unsheared, None),
     }
 }

@@ -10,8 +10,13 @@
 //!
 //! The search walks `u` from no shear in the sense the object turns and keeps the best, only
 //! when the frames agree clearly better with it and at the same speed: undoing a shear
-//! refines a speed, it never chooses one.
+//! refines a speed, it never chooses one. The one exception is a shear so large that the
+//! unsheared frames' speed is itself far off, found on a grid ([`ShearSearch::scan`]): it is
+//! kept only where the frames agree twice as well and well with it undone, and then their
+//! speed with it undone is the one measured.
 
+use super::MIN_FRAMES;
+use super::decision::DETERMINED_FOLD_FRACTION;
 use super::polar_pass::{PolarOutcome, judge_on_window};
 use super::timeline::Timeline;
 use crate::engine::decode::Readout;
@@ -42,6 +47,10 @@ const MIN_GAIN: f64 = 0.2;
 /// where the shear is real: undoing part of it already makes the frames agree better.
 const FAR_STEP_DEG: f64 = 12.0;
 const MAX_FAR_DEG: f64 = 120.0;
+/// How far [`ShearSearch::scan`] looks: a spinner at 1000 RPM read out over 30 ms.
+const MAX_SCAN_DEG: f64 = 180.0;
+/// Frames the scan's grid is judged on: the fewest a measurement takes.
+const SCAN_FRAMES: usize = MIN_FRAMES;
 /// A shear beyond the frames' own speed is undone only when the frames agree this much better
 /// with it: it is the decision's evidence that the object turns faster than they show (a
 /// fan at 400 RPM, 30 fps, 15 ms readout gains 110 %, one at 620 RPM and 10 ms 30 %).
@@ -51,6 +60,10 @@ const MIN_FAR_GAIN: f64 = 0.25;
 /// with it undone (0.81–0.92 on synthetic fans read out over 10–30 ms; a tissue pack filmed by
 /// a phone, poorly followed at 0.43, agreed 0.46 with a chance shear the wrong way round).
 const MIN_FAR_AGREEMENT: f64 = 0.6;
+/// What a shear found on the scan's grid must reach: twice the unsheared agreement, and
+/// 0.8 at least (textured discs read out over 10–20 ms agreed 0.97–0.98 with theirs undone).
+const MIN_SCAN_GAIN: f64 = 1.0;
+const MIN_SCAN_AGREEMENT: f64 = 0.8;
 /// A walk's best is polished only when it agrees within this much (relative) of what it
 /// needs: polishing moves a parabola-placed shear's agreement by about a per cent (0.461 to
 /// 0.464 on that tissue pack), and its six trials are the far walk's dearest part.
@@ -84,6 +97,13 @@ const OWN_TERMS: Terms = Terms {
     min_score: 0.0,
     same_speed: SAME_SPEED,
 };
+/// A shear found on the scan's grid may show the frames at another speed than unsheared
+/// (see [`ShearSearch::scan`]), so it must make them agree far better, and well.
+const SCAN_TERMS: Terms = Terms {
+    min_gain: MIN_SCAN_GAIN,
+    min_score: MIN_SCAN_AGREEMENT,
+    same_speed: f64::INFINITY,
+};
 const FAR_TERMS: Terms = Terms {
     min_gain: MIN_FAR_GAIN,
     min_score: MIN_FAR_AGREEMENT,
@@ -98,6 +118,9 @@ pub(super) struct FoundShear {
     /// to be that speed.
     rate_deg_s: f64,
     same_speed: f64,
+    /// Found at the speed the frames show with it undone ([`ShearSearch::scan`]), which may
+    /// lie far from the unsheared one.
+    pub sets_speed: bool,
 }
 
 impl FoundShear {
@@ -133,6 +156,8 @@ pub(super) struct ShearSearch<'a> {
     /// The best hypothesis's score and speed (deg/s) with no shear undone.
     pub unsheared_score: f64,
     pub rate_deg_s: f64,
+    /// The period (degrees) within which the frames cannot tell turns apart.
+    pub fold_deg: f64,
 }
 
 /// One judging pass with a shear undone.
@@ -169,14 +194,57 @@ impl ShearSearch<'_> {
         if self.unsheared_score.is_nan() || self.unsheared_score <= 0.0 {
             return None;
         }
-        let (probe, best) = [FAR_STEP_DEG, -FAR_STEP_DEG]
+        let walked = [FAR_STEP_DEG, -FAR_STEP_DEG]
             .into_iter()
             .filter_map(|probe| {
                 let best = self.walk(probe, MAX_FAR_DEG, FAR_TERMS.same_speed)?;
                 Some((probe, best))
             })
-            .max_by(|a, b| a.1.score.total_cmp(&b.1.score))?;
-        let (found, best) = self.settle(best, probe, MAX_FAR_DEG, FAR_TERMS)?;
+            .max_by(|a, b| a.1.score.total_cmp(&b.1.score));
+        if let Some((probe, best)) = walked
+            && let Some((found, best)) = self.settle(best, probe, MAX_FAR_DEG, FAR_TERMS)
+        {
+            return Some((found, best.outcome));
+        }
+        self.scan()
+    }
+
+    /// The best shear on a grid of fixed steps both ways, for where a walk from no shear
+    /// finds none: a fine texture matches itself only near its true shear (a textured disc
+    /// at 1080 RPM read out over 20 ms agreed 0.11 unsheared, 0.12 with 12° undone and 0.97
+    /// with its 130°), so agreement does not grow on the way there. The grid is judged on the
+    /// window's first few frames (the peak stands out as clearly there), its best on them all.
+    /// Only where the frames' step leaves the alias open (past [`DETERMINED_FOLD_FRACTION`] of
+    /// the fold), which the shear then decides: elsewhere the grid's 30 judgings would cost
+    /// a real clip an eighth of its time for a shear the frames already settle without.
+    fn scan(&self) -> Option<(FoundShear, PolarOutcome)> {
+        let step_deg = self.rate_deg_s.abs() * self.timeline.frame_interval;
+        let open = step_deg > DETERMINED_FOLD_FRACTION * self.fold_deg;
+        if !open || self.unsheared_score * (1.0 + SCAN_TERMS.min_gain) > 1.0 {
+            return None;
+        }
+        let first = self.timeline.head(SCAN_FRAMES);
+        let steps = (MAX_SCAN_DEG / FAR_STEP_DEG).round() as i32;
+        let (best_u, _) = (-steps..=steps)
+            .filter(|&i| i != 0)
+            .map(|i| {
+                let u = f64::from(i) * FAR_STEP_DEG;
+                (u, self.trial_on(&first, u, SCAN_TERMS.same_speed).score)
+            })
+            .max_by(|a, b| a.1.total_cmp(&b.1))?;
+        let best = self.trial(best_u, SCAN_TERMS.same_speed);
+        let probe = FAR_STEP_DEG.copysign(best_u);
+        let (found, best) = self.settle(best, probe, MAX_SCAN_DEG, SCAN_TERMS)?;
+        // The speed is the one the frames show with the shear undone: a shear this large
+        // pulls their unsheared turn far (the 1080 RPM disc at 1280×720 showed 933 RPM
+        // backwards for 720).
+        let rate_deg_s = best.outcome.hypotheses.first()?.model.omega;
+        let found = FoundShear {
+            rate_deg_s,
+            same_speed: FAR_SAME_SPEED,
+            sets_speed: true,
+            ..found
+        };
         Some((found, best.outcome))
     }
 
@@ -232,6 +300,7 @@ impl ShearSearch<'_> {
             shear: self.shear(best.turn_deg),
             rate_deg_s: self.rate_deg_s,
             same_speed: terms.same_speed,
+            sets_speed: false,
         };
         worth_undoing(&best).then_some((found, best))
     }
@@ -270,9 +339,13 @@ impl ShearSearch<'_> {
     /// The window's frames judged with shear `turn_deg` undone; the best hypothesis counts
     /// only within `same_speed` (relative) of the search's speed.
     fn trial(&self, turn_deg: f64, same_speed: f64) -> Trial {
+        self.trial_on(self.timeline, turn_deg, same_speed)
+    }
+
+    /// [`Self::trial`] on the window of `timeline`.
+    fn trial_on(&self, timeline: &Timeline, turn_deg: f64, same_speed: f64) -> Trial {
         let shear = Some(self.shear(turn_deg));
-        let (outcome, _) =
-            judge_on_window(self.timeline, self.map, self.radius_px, shear, self.options);
+        let (outcome, _) = judge_on_window(timeline, self.map, self.radius_px, shear, self.options);
         let score = outcome
             .hypotheses
             .first()
