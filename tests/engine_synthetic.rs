@@ -751,8 +751,9 @@ fn a_shear_no_walk_climbs_to_is_found_on_a_grid_and_picks_the_alias() {
     // one. A fine texture matches itself only near that shear, so a walk from none never
     // reaches it, and the sheared frames showed 154°/frame: the candidates were 772 and 1028
     // RPM, the truth not among them. Found on a grid, the shear's sense rules out the
-    // backward rungs and 1080 RPM leads (2880 RPM over a 7.5 ms readout stays listed); a
-    // range holding the truth settles it.
+    // backward rungs and 1080 RPM leads (2880 RPM over a 7.5 ms readout stays listed). A
+    // range holding the truth settles it: it once picked the rung nearest the pulled turn,
+    // `ok` 1028 RPM (−4.8 %).
     let spec = SynthSpec {
         width: 640,
         height: 480,
@@ -784,34 +785,6 @@ fn a_shear_no_walk_climbs_to_is_found_on_a_grid_and_picks_the_alias() {
     );
     assert_eq!(hinted.status, Status::Ok, "{hinted:?}");
     assert!(relative_error(&hinted, 1080.0) < 0.002, "{hinted:?}");
-}
-
-#[test]
-fn a_range_does_not_settle_a_turn_the_rolling_shutter_pulled() {
-    // The same disc at 640×480 over 90 frames: the shear pulls the frames' turn to 154° a
-    // frame (backwards, for 144°), and a range holding the truth picked the rung nearest the
-    // pulled turn, `ok` 1028 RPM (−4.8 %). Its picture comes back whole every 5 frames,
-    // which no symmetry explains at 154° a frame: no confident answer unless a right one.
-    let spec = SynthSpec {
-        width: 640,
-        height: 480,
-        frames: 90,
-        readout_s: 0.02,
-        pattern: texture(1),
-        background_seed: 2,
-        ..base(1080.0)
-    };
-    let hinted = measure(
-        &spec,
-        &MeasureOptions {
-            expected_rpm: Some(RpmRange::new(810.0, 1350.0).unwrap()),
-            ..MeasureOptions::default()
-        },
-    );
-    assert!(
-        hinted.status != Status::Ok || relative_error(&hinted, 1080.0) < 0.01,
-        "{hinted:?}"
-    );
 }
 
 #[test]
