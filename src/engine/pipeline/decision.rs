@@ -30,6 +30,13 @@ use crate::engine::types::{
 /// (past its 45° limit) shows 30°/frame backwards, just as a 2-blade propeller at 60°/frame
 /// (inside its limit) shows itself, so neither is settled; the slower stays first.
 pub(super) const DETERMINED_FOLD_FRACTION: f64 = 0.32;
+
+/// Whether the frames' step (within ±fold/2) is too close to the sampling limit for them to
+/// settle the slowest rung (see [`DETERMINED_FOLD_FRACTION`]).
+pub(super) fn near_limit(step_deg: f64, fold_deg: f64) -> bool {
+    step_deg.abs() > DETERMINED_FOLD_FRACTION * fold_deg
+}
+
 /// Hypotheses this close in score to the best are weighed as its possible look-alikes when
 /// the symmetry is read from their spacing: following a turned copy from a rougher start
 /// scores a little lower.
@@ -201,7 +208,7 @@ pub(super) fn decide(polar: &PolarOutcome, cues: &Cues<'_>) -> Decision {
     }
     // The ladder comes first, slowest rung first.
     let past_limit = rungs.first().filter(|r| !r.physics_allows());
-    let near_limit = step.abs() > DETERMINED_FOLD_FRACTION * fold_deg;
+    let near_limit = near_limit(step, fold_deg);
     if near_limit || past_limit.is_some() {
         notes.push(limit_note(past_limit, step, fold_deg, shear, cues));
     }

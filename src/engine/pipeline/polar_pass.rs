@@ -79,14 +79,19 @@ pub(super) fn judge_on_window(
     shear: Option<RowShear>,
     options: &MeasureOptions,
 ) -> (PolarOutcome, f64) {
-    let (correlator, spectra) = polar_spectra(
-        map,
-        radius_px,
-        timeline.window_frames(),
-        JUDGING_DETAIL,
-        shear,
-    );
-    let times = &timeline.diff_times[timeline.diff_window.clone()];
+    let frames = (timeline.window_frames(), timeline.window_diff_times());
+    judge_on_frames(frames, map, radius_px, shear, options)
+}
+
+/// [`judge_on_window`] on `frames`, with `times` those of their consecutive differences.
+pub(super) fn judge_on_frames(
+    (frames, times): (&[Frame], &[f64]),
+    map: PlaneMap,
+    radius_px: f64,
+    shear: Option<RowShear>,
+    options: &MeasureOptions,
+) -> (PolarOutcome, f64) {
+    let (correlator, spectra) = polar_spectra(map, radius_px, frames, JUDGING_DETAIL, shear);
     let started = Instant::now();
     let outcome = run_polar(
         &mut CorrelationCache::new(&correlator, &spectra),

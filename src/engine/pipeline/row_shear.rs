@@ -16,10 +16,12 @@
 //! speed with it undone is the one measured.
 
 use super::MIN_FRAMES;
-use super::decision::DETERMINED_FOLD_FRACTION;
-use super::polar_pass::{PolarOutcome, judge_on_window};
+use super::decision::near_limit;
+use super::polar_pass::{PolarOutcome, judge_on_frames};
 use super::timeline::Timeline;
+use crate::engine::alias::apparent_step;
 use crate::engine::decode::Readout;
+use crate::engine::image::Frame;
 use crate::engine::polar::RowShear;
 use crate::engine::rectify::PlaneMap;
 use crate::engine::shutter::Shear;
@@ -214,22 +216,25 @@ impl ShearSearch<'_> {
     /// at 1080 RPM read out over 20 ms agreed 0.11 unsheared, 0.12 with 12° undone and 0.97
     /// with its 130°), so agreement does not grow on the way there. The grid is judged on the
     /// window's first few frames (the peak stands out as clearly there), its best on them all.
-    /// Only where the frames' step leaves the alias open (past [`DETERMINED_FOLD_FRACTION`] of
-    /// the fold), which the shear then decides: elsewhere the grid's 30 judgings would cost
+    /// Only where the frames' step leaves the alias open (see [`near_limit`]), which the
+    /// shear then decides: elsewhere the grid's 30 judgings would cost
     /// a real clip an eighth of its time for a shear the frames already settle without.
     fn scan(&self) -> Option<(FoundShear, PolarOutcome)> {
-        let step_deg = self.rate_deg_s.abs() * self.timeline.frame_interval;
-        let open = step_deg > DETERMINED_FOLD_FRACTION * self.fold_deg;
-        if !open || self.unsheared_score * (1.0 + SCAN_TERMS.min_gain) > 1.0 {
+        let step = apparent_step(self.rate_deg_s, self.timeline.frame_interval, self.fold_deg);
+        if !near_limit(step, self.fold_deg)
+            || self.unsheared_score * (1.0 + SCAN_TERMS.min_gain) > 1.0
+        {
             return None;
         }
-        let first = self.timeline.head(SCAN_FRAMES);
+        let frames = self.timeline.window_frames();
+        let n = SCAN_FRAMES.min(frames.len());
+        let first = (&frames[..n], &self.timeline.window_diff_times()[..n - 1]);
         let steps = (MAX_SCAN_DEG / FAR_STEP_DEG).round() as i32;
         let (best_u, _) = (-steps..=steps)
             .filter(|&i| i != 0)
             .map(|i| {
                 let u = f64::from(i) * FAR_STEP_DEG;
-                (u, self.trial_on(&first, u, SCAN_TERMS.same_speed).score)
+                (u, self.trial_on(first, u, SCAN_TERMS.same_speed).score)
             })
             .max_by(|a, b| a.1.total_cmp(&b.1))?;
         let best = self.trial(best_u, SCAN_TERMS.same_speed);
@@ -339,13 +344,17 @@ impl ShearSearch<'_> {
     /// The window's frames judged with shear `turn_deg` undone; the best hypothesis counts
     /// only within `same_speed` (relative) of the search's speed.
     fn trial(&self, turn_deg: f64, same_speed: f64) -> Trial {
-        self.trial_on(self.timeline, turn_deg, same_speed)
+        let window = (
+            self.timeline.window_frames(),
+            self.timeline.window_diff_times(),
+        );
+        self.trial_on(window, turn_deg, same_speed)
     }
 
-    /// [`Self::trial`] on the window of `timeline`.
-    fn trial_on(&self, timeline: &Timeline, turn_deg: f64, same_speed: f64) -> Trial {
+    /// [`Self::trial`] on `frames`, with `times` those of their differences.
+    fn trial_on(&self, frames: (&[Frame], &[f64]), turn_deg: f64, same_speed: f64) -> Trial {
         let shear = Some(self.shear(turn_deg));
-        let (outcome, _) = judge_on_window(timeline, self.map, self.radius_px, shear, self.options);
+        let (outcome, _) = judge_on_frames(frames, self.map, self.radius_px, shear, self.options);
         let score = outcome
             .hypotheses
             .first()

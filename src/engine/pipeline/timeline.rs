@@ -64,25 +64,13 @@ impl Timeline {
         Ok((timeline, repeated))
     }
 
-    /// The window's first `n` frames as a timeline of their own: a cheap first look.
-    pub fn head(&self, n: usize) -> Self {
-        let end = (self.window.start + n).min(self.window.end);
-        let frames = self.frames[self.window.start..end].to_vec();
-        let times = self.times[self.window.start..end].to_vec();
-        let diff_times = times.windows(2).map(|w| 0.5 * (w[0] + w[1])).collect();
-        Self {
-            window: 0..frames.len(),
-            diff_window: 0..frames.len().saturating_sub(1),
-            frames,
-            times,
-            diff_times,
-            frame_interval: self.frame_interval,
-            asked: self.asked,
-        }
-    }
-
     pub fn window_frames(&self) -> &[Frame] {
         &self.frames[self.window.clone()]
+    }
+
+    /// The times of the differences between the window's frames.
+    pub fn window_diff_times(&self) -> &[f64] {
+        &self.diff_times[self.diff_window.clone()]
     }
 
     pub fn window_times(&self) -> &[f64] {
