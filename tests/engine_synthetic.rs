@@ -315,6 +315,26 @@ fn slow_motion_footage_is_measured_on_a_bounded_window_and_followed_on_fewer_fra
 }
 
 #[test]
+fn a_slow_motion_spin_down_is_given_as_its_mean_speed_over_the_whole_window() {
+    // 240 fps, 70 RPM slowing by 8 RPM/s over 1.5 s. The first 64 frames (0.27 s) are
+    // measured and the series carries the speed over the rest on every few frames only: a
+    // line through its points with equal weights leant towards the densely sampled start and
+    // read 1.1 % fast.
+    let spec = SynthSpec {
+        fps: 240.0,
+        frames: 360,
+        rpm_change_per_s: -8.0,
+        ..base(70.0)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ok, "{m:?}");
+    let window = m.diagnostics.window.unwrap();
+    assert!(window.end_s - window.start_s > 1.4, "{window:?}");
+    let truth = true_rpm(&spec, Some(window));
+    assert!(relative_error(&m, truth) < 0.002, "{:?} vs {truth}", m.rpm);
+}
+
+#[test]
 fn a_symmetric_object_well_inside_the_sampling_limit_is_settled_by_the_frames() {
     // 20°/frame of a 3-fold object: every other speed giving these frames turns at least
     // 100°/frame the other way.

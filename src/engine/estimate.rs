@@ -382,8 +382,12 @@ pub fn solve_angles(
 
 /// Mean rate (degrees/second) over a span of frames from their angles, with its standard error.
 pub fn window_rate(times: &[f64], angles: &[f64]) -> Option<(f64, f64)> {
-    let weights = vec![1.0; times.len()];
-    let (fit, _) = poly_fit(times, angles, &weights, 1)?;
+    weighted_window_rate(times, angles, &vec![1.0; times.len()])
+}
+
+/// [`window_rate`] with each point weighted (relative weights).
+pub fn weighted_window_rate(times: &[f64], angles: &[f64], weights: &[f64]) -> Option<(f64, f64)> {
+    let (fit, _) = poly_fit(times, angles, weights, 1)?;
     Some((fit.coefficients[1], fit.standard_errors[1]))
 }
 

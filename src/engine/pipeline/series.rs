@@ -2,7 +2,9 @@
 //! the speed profile and the speed change.
 
 use super::timeline::Timeline;
-use crate::engine::estimate::{CorrelationCache, follow, solve_angles, speed_profile, window_rate};
+use crate::engine::estimate::{
+    CorrelationCache, follow, solve_angles, speed_profile, weighted_window_rate, window_rate,
+};
 use crate::engine::types::ProfilePoint;
 
 /// What the whole-clip angle series gives.
@@ -48,6 +50,20 @@ pub(super) fn fitted_line(times: &[f64], angles: &[f64]) -> Option<((f64, f64), 
     let (rate, error) = window_rate(times, angles)?;
     let t_mid = times.iter().sum::<f64>() / times.len() as f64;
     let a_mid = angles.iter().sum::<f64>() / angles.len() as f64;
+    Some(((a_mid - rate * t_mid, rate), error))
+}
+
+/// [`fitted_line`] with each point weighted by `weights` (relative), through their weighted
+/// mean point.
+pub(super) fn weighted_line(
+    times: &[f64],
+    angles: &[f64],
+    weights: &[f64],
+) -> Option<((f64, f64), f64)> {
+    let (rate, error) = weighted_window_rate(times, angles, weights)?;
+    let total: f64 = weights.iter().sum();
+    let mean = |values: &[f64]| values.iter().zip(weights).map(|(v, w)| v * w).sum::<f64>() / total;
+    let (t_mid, a_mid) = (mean(times), mean(angles));
     Some(((a_mid - rate * t_mid, rate), error))
 }
 

@@ -7,7 +7,7 @@
 //! fan at 81 RPM slowing by 4.9 RPM/s read 0.7 % low over its first 64 frames at 240 fps,
 //! and its mean over the first second to 0.01 % from the series.
 
-use super::series::fitted_line;
+use super::series::weighted_line;
 use super::timeline::WindowCut;
 use crate::engine::types::{Measurement, Status, TimeWindow};
 
@@ -61,7 +61,8 @@ pub(super) fn over_whole_window(measurement: &mut Measurement, cut: WindowCut, f
     measurement.diagnostics.angle_fit = Some(refined.line);
 }
 
-/// A straight line through the series' points inside a window.
+/// A straight line through the series' points inside a window, each weighted by the time it
+/// stands for (see [`time_shares`]).
 struct SeriesRate {
     rate_deg_s: f64,
     error_deg_s: f64,
@@ -78,7 +79,7 @@ impl SeriesRate {
             .copied()
             .filter(|(t, _)| (window.start_s..=window.end_s).contains(t))
             .unzip();
-        let (line, error) = fitted_line(&times, &angles)?;
+        let (line, error) = weighted_line(&times, &angles, &time_shares(&times))?;
         Some(Self {
             rate_deg_s: line.1,
             error_deg_s: error,
@@ -93,6 +94,25 @@ impl SeriesRate {
     fn span_s(&self) -> f64 {
         self.span.end_s - self.span.start_s
     }
+}
+
+/// The span of time each of a series' points stands for: half the gaps on either side (the
+/// trapezoid rule). The series holds every frame over the measured span and fewer after it,
+/// so equal weights would tilt the line towards the speed there: a slow-motion clip at 240 fps
+/// slowing from 70.6 to 58.3 RPM over 1.5 s, its first 0.27 s measured, read 1.2 % fast.
+fn time_shares(times: &[f64]) -> Vec<f64> {
+    let gap = |i: usize, j: usize| 0.5 * (times[j] - times[i]);
+    (0..times.len())
+        .map(|i| {
+            let before = if i > 0 { gap(i - 1, i) } else { 0.0 };
+            let after = if i + 1 < times.len() {
+                gap(i, i + 1)
+            } else {
+                0.0
+            };
+            before + after
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -125,5 +145,34 @@ mod tests {
         assert!((0.1..0.1 + 1.0 / 60.0).contains(&rate.span.start_s));
         assert!((rate.span.end_s - 1.0).abs() < 1e-9);
         assert!(rate.line.0.abs() < 1e-9 && (rate.line.1 - 600.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_speed_change_over_dense_then_sparse_points_gives_the_mean_speed() {
+        // 420°/s slowing by 60°/s², every 1/240 s over the first 0.25 s, then every 1/24 s
+        // to 1.5 s: the mean speed over it is the speed halfway, 375°/s (equal weights read
+        // 380.7°/s).
+        let dense = (0..60).map(|i| i as f64 / 240.0);
+        let sparse = (0..=30).map(|i| 0.25 + i as f64 / 24.0);
+        let series: Vec<(f64, f64)> = dense
+            .chain(sparse)
+            .map(|t| (t, 420.0 * t - 30.0 * t * t))
+            .collect();
+        let window = TimeWindow {
+            start_s: 0.0,
+            end_s: 1.5,
+        };
+        let rate = SeriesRate::over(&series, window).expect("a line");
+        assert!(
+            (rate.rate_deg_s - 375.0).abs() < 0.02,
+            "{} deg/s",
+            rate.rate_deg_s
+        );
+    }
+
+    #[test]
+    fn each_point_stands_for_half_the_gaps_beside_it() {
+        let shares = time_shares(&[0.0, 1.0, 2.0, 4.0]);
+        assert_eq!(shares, vec![0.5, 1.0, 1.5, 1.0]);
     }
 }
