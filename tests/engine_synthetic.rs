@@ -335,6 +335,26 @@ fn a_slow_motion_spin_down_is_given_as_its_mean_speed_over_the_whole_window() {
 }
 
 #[test]
+fn a_marker_past_the_sampling_limit_keeps_the_copies_its_tracks_follow_from_settling_it() {
+    // Three grey arms, one with a coloured marker, at 2353.5 RPM and 24 fps: 588°/frame.
+    // The grey arms step 11.6°/frame back (47 RPM), which the tracks follow; over all
+    // channels the frames correlate 0.87 at the marker's 132°/frame back and about 0.3 at
+    // the arms' copies. The tracks once chose the copy, whose grey symmetry made 47 RPM `ok`
+    // (−98 %). The frames' own turn is near its limit, so the answer is ambiguous.
+    let spec = SynthSpec {
+        fps: 24.0,
+        frames: 72,
+        pattern: Pattern::Markers { arms: 3, seed: 5 },
+        ..base(2353.5)
+    };
+    let truth = true_rpm(&spec, None);
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    assert_truth_among_candidates(&m, truth);
+    assert!(rank(&m, 46.5) > Some(0), "{:?}", m.candidates);
+}
+
+#[test]
 fn a_symmetric_object_well_inside_the_sampling_limit_is_settled_by_the_frames() {
     // 20°/frame of a 3-fold object: every other speed giving these frames turns at least
     // 100°/frame the other way.

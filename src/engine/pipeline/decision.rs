@@ -52,6 +52,16 @@ const SAME_RUNG_DEG: f64 = 3.0;
 const SAME_SPEED_FRACTION: f64 = 5e-4;
 /// Colour must agree this much better with one of equally good hypotheses to pick it.
 const COLOUR_MARGIN: f64 = 0.15;
+/// A grey copy that correlates under this share of the chosen hypothesis's score over all
+/// channels is one the frames reject, whatever colour alone says. Each copy is judged on
+/// its own pairs, and past the sampling limit a copy keeps only the pairs its turn happens
+/// to fit: a 3-arm spinner with one coloured arm at 2354 RPM, 24 fps, correlated 0.87 at its
+/// true turn and 0.27–0.32 at its copies', while colour alone agreed about as well with all
+/// three (and at 320×320 its colour spread too little to count as coloured). The copies of
+/// grey fans seen through a coloured scene correlated 0.76 or more of their chosen's (a slow
+/// fan's fast copies, blurred or tilted), a marker's copy smeared grey by a half-open
+/// shutter 0.83.
+const REJECTED_COPY_SHARE: f64 = 0.5;
 /// A bladed rotor whose veil depth is below this is taken for a veil. Sharp blades, opaque
 /// or translucent, reach 1 at least (see [`crate::engine::veil`]); the reading loses some
 /// of the span to noise, to the hub and rim in its rings and to the blur a slow fan's own
@@ -356,14 +366,14 @@ fn settle_symmetry(
         Vec::new()
     };
     let colour_breaks = colour_breaks_symmetry(polar, chosen, pool, colour, cues);
-    let (fold_deg, source) = ladder_fold(
-        polar,
-        chosen,
-        colour_breaks,
-        &look_alikes,
-        &colour_alike_copies,
-        cues,
-    );
+    // Where the copies are told apart, those colour alone could not tell were told apart by
+    // how much worse they correlate: they prove no symmetry.
+    let copies = if colour_breaks {
+        &[][..]
+    } else {
+        &colour_alike_copies[..]
+    };
+    let (fold_deg, source) = ladder_fold(polar, chosen, colour_breaks, &look_alikes, copies, cues);
     symmetry_note(polar, fold_deg, source, colour_breaks, flags, notes);
     (fold_deg, source)
 }
@@ -456,11 +466,12 @@ fn colour_tie_break<'h>(
     }
 }
 
-/// Whether colour tells apart the copies of an object whose grey picture is symmetric: the
-/// object is coloured, its full picture is less symmetric than its grey one, and colour alone
-/// agrees clearly worse with every grey copy of the chosen hypothesis found. Colour seen
-/// between the spokes of an open wheel makes the full picture look less symmetric too, but
-/// agrees as well with every copy.
+/// Whether colour tells apart the copies of an object whose grey picture is symmetric: its
+/// full picture is less symmetric than its grey one, and every grey copy of the chosen
+/// hypothesis found either agrees clearly worse in colour alone (judged only where the
+/// object is coloured) or correlates under [`REJECTED_COPY_SHARE`] as well over all
+/// channels. Colour seen between the spokes of an open wheel makes the full picture look
+/// less symmetric too, but agrees as well with every copy, which correlate as well.
 fn colour_breaks_symmetry(
     polar: &PolarOutcome,
     chosen: &Hypothesis,
@@ -468,7 +479,7 @@ fn colour_breaks_symmetry(
     colour: &ColourAgreements<'_>,
     cues: &Cues<'_>,
 ) -> bool {
-    if !cues.coloured || polar.symmetry_full >= polar.symmetry_gray {
+    if polar.symmetry_full >= polar.symmetry_gray {
         return false;
     }
     let grey_fold = 360.0 / polar.symmetry_gray as f64;
@@ -480,10 +491,16 @@ fn colour_breaks_symmetry(
                 && wrap_period(offset, 360.0).abs() > SAME_RUNG_DEG
         })
         .peekable();
-    copies.peek().is_some() && copies.all(|h| !colour.alike(chosen, h))
+    let told_apart =
+        |h: &&Hypothesis| !colour.alike(chosen, h) || h.score < REJECTED_COPY_SHARE * chosen.score;
+    copies.peek().is_some() && copies.all(told_apart)
 }
 
-/// The best correlation, unless reliable tracks agree with another hypothesis.
+/// The best correlation, unless reliable tracks agree with another hypothesis the frames
+/// cannot tell from it. Tracks follow the nearest look-alike, so past the sampling limit they
+/// agree with a symmetric object's slow copy, which a coloured marker leaves correlating far
+/// worse: a 3-arm spinner with one coloured arm at 2354 RPM, 24 fps, correlated 0.87 at its
+/// true turn per frame and 0.27 at the 47 RPM its tracks read.
 fn choose_hypothesis<'a>(
     pool: &[&'a Hypothesis],
     tracks: Option<TrackRate>,
@@ -496,6 +513,7 @@ fn choose_hypothesis<'a>(
     let agreeing = pool
         .iter()
         .copied()
+        .filter(|h| h.score >= best.score - AMBIGUITY_MARGIN)
         .find(|h| (rpm_of(h) - tracks_rpm).abs() <= 0.04 * tracks_rpm);
     Some(agreeing.unwrap_or(best))
 }
