@@ -3,7 +3,7 @@
 
 use super::timeline::Timeline;
 use crate::engine::estimate::{
-    CorrelationCache, follow, solve_angles, speed_profile, weighted_window_rate, window_rate,
+    CorrelationCache, follow, solve_angles, speed_profile, weighted_window_rate,
 };
 use crate::engine::types::ProfilePoint;
 
@@ -44,13 +44,11 @@ pub(super) fn angle_series(
     }
 }
 
-/// The straight line through angles at times (the rate by [`window_rate`], through their mean
-/// point): (angle at t = 0 in deg, rate in deg/s), and the rate's standard error.
+/// The straight line through angles at times, every point alike (the rate by
+/// [`crate::engine::estimate::window_rate`], through their mean point): (angle at t = 0 in
+/// deg, rate in deg/s), and the rate's standard error.
 pub(super) fn fitted_line(times: &[f64], angles: &[f64]) -> Option<((f64, f64), f64)> {
-    let (rate, error) = window_rate(times, angles)?;
-    let t_mid = times.iter().sum::<f64>() / times.len() as f64;
-    let a_mid = angles.iter().sum::<f64>() / angles.len() as f64;
-    Some(((a_mid - rate * t_mid, rate), error))
+    weighted_line(times, angles, &vec![1.0; times.len()])
 }
 
 /// [`fitted_line`] with each point weighted by `weights` (relative), through their weighted
