@@ -816,15 +816,7 @@ fn a_shear_no_walk_climbs_to_is_found_on_a_grid_and_picks_the_alias() {
         (turn.abs() - truth).abs() < 0.1 * truth,
         "{turn}° for {truth}°"
     );
-    let hinted = measure(
-        &spec,
-        &MeasureOptions {
-            expected_rpm: Some(RpmRange::new(810.0, 1350.0).unwrap()),
-            ..MeasureOptions::default()
-        },
-    );
-    assert_eq!(hinted.status, Status::Ok, "{hinted:?}");
-    assert!(relative_error(&hinted, 1080.0) < 0.002, "{hinted:?}");
+    assert_range_settles(&spec, (810.0, 1350.0), 1080.0, 0.002);
 }
 
 #[test]

@@ -79,8 +79,13 @@ pub(super) fn judge_on_window(
     shear: Option<RowShear>,
     options: &MeasureOptions,
 ) -> (PolarOutcome, f64) {
-    let frames = (timeline.window_frames(), timeline.window_diff_times());
-    judge_on_frames(frames, map, radius_px, shear, options)
+    judge_on_frames(
+        timeline.window_with_diff_times(),
+        map,
+        radius_px,
+        shear,
+        options,
+    )
 }
 
 /// [`judge_on_window`] on `frames`, with `times` those of their consecutive differences.

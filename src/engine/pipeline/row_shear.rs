@@ -344,11 +344,7 @@ impl ShearSearch<'_> {
     /// The window's frames judged with shear `turn_deg` undone; the best hypothesis counts
     /// only within `same_speed` (relative) of the search's speed.
     fn trial(&self, turn_deg: f64, same_speed: f64) -> Trial {
-        let window = (
-            self.timeline.window_frames(),
-            self.timeline.window_diff_times(),
-        );
-        self.trial_on(window, turn_deg, same_speed)
+        self.trial_on(self.timeline.window_with_diff_times(), turn_deg, same_speed)
     }
 
     /// [`Self::trial`] on `frames`, with `times` those of their differences.

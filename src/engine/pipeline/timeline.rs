@@ -73,6 +73,11 @@ impl Timeline {
         &self.diff_times[self.diff_window.clone()]
     }
 
+    /// The window's frames with the times of their differences, as a judging takes them.
+    pub fn window_with_diff_times(&self) -> (&[Frame], &[f64]) {
+        (self.window_frames(), self.window_diff_times())
+    }
+
     pub fn window_times(&self) -> &[f64] {
         &self.times[self.window.clone()]
     }
