@@ -959,6 +959,43 @@ fn a_shear_beyond_the_frames_speed_shows_a_fan_turns_faster_than_they_show() {
 }
 
 #[test]
+fn a_shear_that_shows_the_frames_a_copy_of_their_turn_still_counts() {
+    // A 3-blade fan at 469.4 RPM, 30 fps: 93.9° a frame, which its copies show as 26.1° a
+    // frame back (130.6 RPM) or 146.1° back (730.6 RPM), all three scoring within 0.04 of
+    // each other. Its rows, read over 33 ms, are sheared forward; with the shear undone the
+    // frames agree far better and the true 469.4 RPM comes first, yet the shear was dropped
+    // for not keeping the -731 RPM it was found from, and 130.6 RPM came out `ok` (−72 %).
+    let spec = SynthSpec {
+        width: 640,
+        height: 480,
+        frames: 60,
+        view_tilt_deg: 42.0,
+        tilt_axis_deg: 53.0,
+        radius_frac: 0.53,
+        exposure_frac: 0.5,
+        readout_s: 0.033,
+        background_seed: 916,
+        ..rotor(
+            Pattern::Fan {
+                blades: 3,
+                seed: 915,
+                blade_width: BladeWidth::Normal,
+                translucent: false,
+                marked: false,
+            },
+            469.4,
+            30.0,
+            60,
+        )
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_ne!(m.status, Status::Ok, "{m:?}");
+    assert!(m.diagnostics.rolling_shutter_turn_deg.is_some(), "{m:?}");
+    assert_eq!(rank(&m, 469.4), Some(0), "{:?}", m.candidates);
+    assert_ne!(rank(&m, 130.6), Some(0), "{:?}", m.candidates);
+}
+
+#[test]
 fn a_tilted_fan_over_a_busy_scene_is_outlined_and_its_blades_seen_alike() {
     // A 3-blade fan at 150 RPM, 60° to the axis, over a scene of medium-sized patches: the
     // pale blades flicker little over pale patches, so the swept region at Otsu's threshold

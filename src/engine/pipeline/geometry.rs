@@ -3,6 +3,7 @@
 
 use std::time::Instant;
 
+use super::decision::LOOK_ALIKE_MARGIN;
 use super::polar_pass::{MEASURING_DETAIL, PolarOutcome, judge_on_window, polar_spectra};
 use super::row_shear::{FoundShear, ShearSearch};
 use super::timeline::Timeline;
@@ -66,6 +67,18 @@ impl GeometryAttempt {
     /// pairs and count turns.
     fn rough_rate(&self) -> Option<f64> {
         self.outcome.hypotheses.first().map(|h| h.model.omega)
+    }
+
+    /// The speeds (deg/s) of the hypotheses after the best that score as well as it, less
+    /// [`LOOK_ALIKE_MARGIN`].
+    fn look_alike_rates(&self) -> Vec<f64> {
+        self.outcome
+            .hypotheses
+            .iter()
+            .skip(1)
+            .filter(|h| h.score >= self.score - LOOK_ALIKE_MARGIN)
+            .map(|h| h.model.omega)
+            .collect()
     }
 }
 
@@ -151,6 +164,7 @@ impl<'a> Judge<'a> {
             readout: readout?,
             unsheared_score: best.score,
             rate_deg_s: best.rough_rate()?,
+            look_alike_rates: best.look_alike_rates(),
             fold_deg: best.outcome.fold_deg,
         })
     }

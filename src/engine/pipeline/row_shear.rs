@@ -9,8 +9,9 @@
 //! ([`RowShear`]), the frames are turned copies again and agree best.
 //!
 //! The search walks `u` from no shear in the sense the object turns and keeps the best, only
-//! when the frames agree clearly better with it and at the same speed: undoing a shear
-//! refines a speed, it never chooses one. The one exception is a shear so large that the
+//! when the frames agree clearly better with it and at the same speed (or a look-alike's,
+//! which the frames cannot tell from it): undoing a shear refines a speed, it never chooses
+//! one the frames tell apart. The one exception is a shear so large that the
 //! unsheared frames' speed is itself far off, found on a grid ([`ShearSearch::scan`]): it is
 //! kept only where the frames agree twice as well and well with it undone, and then their
 //! speed with it undone is the one measured.
@@ -113,13 +114,12 @@ const FAR_TERMS: Terms = Terms {
 };
 
 /// A shear worth undoing.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub(super) struct FoundShear {
     pub shear: RowShear,
-    /// The speed (deg/s) it was found at, and how far (relative) a speed may lie from it
-    /// to be that speed.
-    rate_deg_s: f64,
-    same_speed: f64,
+    /// The speed (deg/s) it was found at, with its look-alikes, and how far (relative) a
+    /// speed may lie from one of them to be that speed.
+    speed: SameSpeed,
     /// Found at the speed the frames show with it undone ([`ShearSearch::scan`]), which may
     /// lie far from the unsheared one.
     pub sets_speed: bool,
@@ -130,7 +130,7 @@ impl FoundShear {
     /// refines the speed, it does not choose it (on a poorly followed clip a warp, or a
     /// geometry judged through it, that happens to favour another hypothesis is no shear).
     pub(super) fn keeps_speed(&self, rate_deg_s: f64) -> bool {
-        is_same_speed(rate_deg_s, self.rate_deg_s, self.same_speed)
+        self.speed.holds(rate_deg_s)
     }
 
     /// The shear as the decision's evidence of the object's true turn, with an error whose
@@ -144,8 +144,21 @@ impl FoundShear {
     }
 }
 
-fn is_same_speed(rate_deg_s: f64, reference_deg_s: f64, tolerance: f64) -> bool {
-    (rate_deg_s - reference_deg_s).abs() <= tolerance * reference_deg_s.abs()
+/// The speed a shear search started from, and the speeds the frames could not tell from it
+/// (its look-alikes: see [`ShearSearch::look_alike_rates`]).
+#[derive(Debug, Clone)]
+struct SameSpeed {
+    rates_deg_s: Vec<f64>,
+    /// How far (relative) a speed may lie from one of them to be that one.
+    tolerance: f64,
+}
+
+impl SameSpeed {
+    fn holds(&self, rate_deg_s: f64) -> bool {
+        self.rates_deg_s
+            .iter()
+            .any(|r| (rate_deg_s - r).abs() <= self.tolerance * r.abs())
+    }
 }
 
 /// What the search judges agreement on: the chosen geometry over the window's frames.
@@ -158,6 +171,14 @@ pub(super) struct ShearSearch<'a> {
     /// The best hypothesis's score and speed (deg/s) with no shear undone.
     pub unsheared_score: f64,
     pub rate_deg_s: f64,
+    /// The speeds (deg/s) of the other hypotheses that scored as well as the best one, less
+    /// [`super::decision::LOOK_ALIKE_MARGIN`]: a symmetric object's turned copies, a fold a
+    /// frame apart, among which the polar pass ranks by little more than chance (a 3-blade
+    /// fan at 469 RPM, 30 fps, read out over 33 ms, scored -731, -131 and 469 RPM within
+    /// 0.05 of each other; with its shear undone 469 came first, and the shear was dropped
+    /// for not keeping -731). Undoing a shear may pick among them: choosing among them is
+    /// the decision's work, and the shear is one of its cues.
+    pub look_alike_rates: Vec<f64>,
     /// The period (degrees) within which the frames cannot tell turns apart.
     pub fold_deg: f64,
 }
@@ -245,8 +266,10 @@ impl ShearSearch<'_> {
         // backwards for 720).
         let rate_deg_s = best.outcome.hypotheses.first()?.model.omega;
         let found = FoundShear {
-            rate_deg_s,
-            same_speed: FAR_SAME_SPEED,
+            speed: SameSpeed {
+                rates_deg_s: vec![rate_deg_s],
+                tolerance: FAR_SAME_SPEED,
+            },
             sets_speed: true,
             ..found
         };
@@ -303,8 +326,7 @@ impl ShearSearch<'_> {
         );
         let found = FoundShear {
             shear: self.shear(best.turn_deg),
-            rate_deg_s: self.rate_deg_s,
-            same_speed: terms.same_speed,
+            speed: self.same_speed(terms.same_speed),
             sets_speed: false,
         };
         worth_undoing(&best).then_some((found, best))
@@ -334,6 +356,16 @@ impl ShearSearch<'_> {
         best
     }
 
+    /// The search's speed and its look-alikes, within `tolerance` (relative).
+    fn same_speed(&self, tolerance: f64) -> SameSpeed {
+        let mut rates_deg_s = vec![self.rate_deg_s];
+        rates_deg_s.extend(&self.look_alike_rates);
+        SameSpeed {
+            rates_deg_s,
+            tolerance,
+        }
+    }
+
     fn shear(&self, turn_deg: f64) -> RowShear {
         RowShear {
             readout: self.readout,
@@ -351,10 +383,11 @@ impl ShearSearch<'_> {
     fn trial_on(&self, frames: (&[Frame], &[f64]), turn_deg: f64, same_speed: f64) -> Trial {
         let shear = Some(self.shear(turn_deg));
         let (outcome, _) = judge_on_frames(frames, self.map, self.radius_px, shear, self.options);
+        let same = self.same_speed(same_speed);
         let score = outcome
             .hypotheses
             .first()
-            .filter(|h| is_same_speed(h.model.omega, self.rate_deg_s, same_speed))
+            .filter(|h| same.holds(h.model.omega))
             .map_or(0.0, |h| h.score);
         Trial {
             turn_deg,
@@ -382,6 +415,21 @@ fn parabola_vertex(samples: &[(f64, f64)], best_u: f64, step: f64) -> Option<f64
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_look_alike_of_the_searched_speed_counts_as_that_speed() {
+        // A 3-blade fan at 30 fps searched from -731 RPM, 469 RPM scoring as well.
+        let same = SameSpeed {
+            rates_deg_s: vec![-731.0 * 6.0, 469.0 * 6.0],
+            tolerance: 0.15,
+        };
+        assert!(same.holds(-700.0 * 6.0));
+        assert!(same.holds(480.0 * 6.0));
+        // Another copy that did not score as well, or a look-alike's speed the other way.
+        assert!(!same.holds(-131.0 * 6.0));
+        assert!(!same.holds(-469.0 * 6.0));
+        assert!(!same.holds(600.0 * 6.0));
+    }
 
     #[test]
     fn the_parabola_through_three_samples_peaks_at_its_vertex() {
