@@ -355,6 +355,42 @@ fn a_marker_past_the_sampling_limit_keeps_the_copies_its_tracks_follow_from_sett
 }
 
 #[test]
+fn a_marked_blade_leaves_a_fan_only_the_symmetry_of_the_copies_colour_cannot_tell_apart() {
+    // Six blades, one marked, at 445.7 RPM and 60 fps: 44.6° a frame, which as a 6-fold
+    // object looks like 15.4° back (154.3 RPM), a quarter of a fold and settled. Colour
+    // tells apart four of the five copies but agrees nearly as well with the half-turn one:
+    // the fan is 2-fold in colour, and under that fold 44.6° a frame is settled. Taken as
+    // 6-fold whole, it came out `ok` at 154.3 RPM (−65 %).
+    let spec = SynthSpec {
+        background_seed: 12,
+        ..rotor(fan(6, BladeWidth::Normal, false, true), 445.7, 60.0, 90)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ok, "{m:?}");
+    assert_eq!(m.decided_by, Some(DecidedBy::Frames), "{m:?}");
+    assert!(relative_error(&m, 445.7) < 0.002, "{m:?}");
+}
+
+#[test]
+fn a_marker_whose_copy_the_frames_reject_is_not_answered_as_the_copy() {
+    // Two arms, one with a coloured marker, at −921.2 RPM and 30 fps: 184.2° a frame back,
+    // which the grey arms show as 4.2° a frame (21.2 RPM). Colour alone agrees about as well
+    // with the arms' copy, but over all channels the frames correlate far worse with it
+    // than with the marker's turn: the copy is no symmetry, and the marker's turn, near half a
+    // turn a frame, is open either way (878.8 or 921.2 RPM). It came out `ok` at 21.2 RPM.
+    let spec = SynthSpec {
+        pattern: Pattern::Markers { arms: 2, seed: 11 },
+        background_seed: 12,
+        ..base(-921.2)
+    };
+    let m = measure(&spec, &MeasureOptions::default());
+    assert_eq!(m.status, Status::Ambiguous, "{m:?}");
+    assert_truth_among_candidates(&m, 921.2);
+    assert_truth_among_candidates(&m, 878.8);
+    assert_ne!(rank(&m, 21.2), Some(0), "{:?}", m.candidates);
+}
+
+#[test]
 fn a_symmetric_object_well_inside_the_sampling_limit_is_settled_by_the_frames() {
     // 20°/frame of a 3-fold object: every other speed giving these frames turns at least
     // 100°/frame the other way.

@@ -69,6 +69,23 @@ pub fn symmetry_from_all_copies(offsets_deg: &[f64], tolerance_deg: f64) -> Opti
     })
 }
 
+/// The order of the symmetry that turned copies at `positions` (in folds of a k-fold
+/// picture) prove together: each copy's turn is a symmetry, and so is any sum of them, so
+/// they generate the turns by multiples of their greatest common divisor with k.
+pub fn generated_order(k: u32, positions: impl IntoIterator<Item = u32>) -> u32 {
+    k / positions.into_iter().fold(k, gcd)
+}
+
+/// The least common multiple: the order of the symmetry that two symmetries of orders `a`
+/// and `b` make together.
+pub fn lcm(a: u32, b: u32) -> u32 {
+    a / gcd(a, b) * b
+}
+
+fn gcd(a: u32, b: u32) -> u32 {
+    if b == 0 { a } else { gcd(b, a % b) }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -101,6 +118,24 @@ mod tests {
         assert!(rpm.iter().any(|r| (r - 1240.0).abs() < 1e-9), "{rpm:?}");
         assert!(rpm.iter().any(|r| (r + 1160.0).abs() < 1e-9), "{rpm:?}");
         assert!(rpm.iter().all(|r| r.abs() <= 3000.0));
+    }
+
+    #[test]
+    fn copies_generate_the_symmetry_of_their_common_step() {
+        // A 6-fold picture whose half-turn copy alone is alike: 2-fold.
+        assert_eq!(generated_order(6, [3]), 2);
+        // Copies a third of a turn apart, and the two of them: 3-fold.
+        assert_eq!(generated_order(6, [2]), 3);
+        assert_eq!(generated_order(6, [2, 4]), 3);
+        // One copy a sixth apart, or two whose steps add up to one: the whole 6-fold.
+        assert_eq!(generated_order(6, [1]), 6);
+        assert_eq!(generated_order(6, [2, 3]), 6);
+        // No copy alike: none is left.
+        assert_eq!(generated_order(6, []), 1);
+        assert_eq!(generated_order(5, [2]), 5);
+        assert_eq!(lcm(2, 3), 6);
+        assert_eq!(lcm(2, 4), 4);
+        assert_eq!(lcm(1, 1), 1);
     }
 
     #[test]

@@ -12,7 +12,7 @@ use super::AMBIGUITY_MARGIN;
 use super::crosscheck::copies_proven;
 use super::polar_pass::PolarOutcome;
 use crate::engine::alias::{
-    apparent_step, ladder, symmetry_from_all_copies, symmetry_from_offsets,
+    apparent_step, generated_order, ladder, lcm, symmetry_from_all_copies, symmetry_from_offsets,
 };
 use crate::engine::angle::TrackRate;
 use crate::engine::blur::fold_arc;
@@ -52,16 +52,18 @@ const SAME_RUNG_DEG: f64 = 3.0;
 const SAME_SPEED_FRACTION: f64 = 5e-4;
 /// Colour must agree this much better with one of equally good hypotheses to pick it.
 const COLOUR_MARGIN: f64 = 0.15;
-/// A grey copy that correlates under this share of the chosen hypothesis's score over all
-/// channels is one the frames reject, whatever colour alone says. Each copy is judged on
-/// its own pairs, and past the sampling limit a copy keeps only the pairs its turn happens
-/// to fit: a 3-arm spinner with one coloured arm at 2354 RPM, 24 fps, correlated 0.87 at its
-/// true turn and 0.27–0.32 at its copies', while colour alone agreed about as well with all
-/// three (and at 320×320 its colour spread too little to count as coloured). The copies of
-/// grey fans seen through a coloured scene correlated 0.76 or more of their chosen's (a slow
-/// fan's fast copies, blurred or tilted), a marker's copy smeared grey by a half-open
-/// shutter 0.83.
-const REJECTED_COPY_SHARE: f64 = 0.5;
+/// A grey copy the frames reject, whatever colour alone says: one that misses a perfect
+/// match (a correlation of 1) by this many times what the chosen hypothesis misses, and
+/// correlates worse than it by more than [`LOOK_ALIKE_MARGIN`]. A symmetric object's copy
+/// matches as well as the chosen turn but for what spoils both (an outline a little off, a
+/// shear, noise), so it misses by about as much: the grey copies of 300 probe clips' fans,
+/// wheels and arms missed by at most 1.6 times their chosen's. A mark on one blade or arm
+/// spoils only the copies: a 2-arm object with one coloured marker at -921 RPM, 30 fps,
+/// correlated 0.97 at its true turn and 0.62 at its copy's (13.8 times the miss), though
+/// colour alone agreed about as well with both; a 3-arm spinner with one coloured arm at
+/// 2354 RPM, 24 fps, 0.93 and 0.31–0.32 (10.4 times). A marker smeared grey by a half-open
+/// shutter is missed by 1.6 times, and left a symmetry.
+const REJECTED_COPY_MISS: f64 = 2.0;
 /// A bladed rotor whose veil depth is below this is taken for a veil. Sharp blades, opaque
 /// or translucent, reach 1 at least (see [`crate::engine::veil`]); the reading loses some
 /// of the span to noise, to the hub and rim in its rings and to the blur a slow fan's own
@@ -365,15 +367,16 @@ fn settle_symmetry(
     } else {
         Vec::new()
     };
-    let colour_breaks = colour_breaks_symmetry(polar, chosen, pool, colour, cues);
-    // Where the copies are told apart, those colour alone could not tell were told apart by
-    // how much worse they correlate: they prove no symmetry.
+    let colour_left = colour_symmetry(polar, chosen, pool, colour, cues);
+    let colour_breaks = colour_left.is_some();
+    // Where colour lifts the symmetry, the copies it could not tell apart are in what it
+    // leaves, and the rest were told apart: none proves more.
     let copies = if colour_breaks {
         &[][..]
     } else {
         &colour_alike_copies[..]
     };
-    let (fold_deg, source) = ladder_fold(polar, chosen, colour_breaks, &look_alikes, copies, cues);
+    let (fold_deg, source) = ladder_fold(polar, chosen, colour_left, &look_alikes, copies, cues);
     symmetry_note(polar, fold_deg, source, colour_breaks, flags, notes);
     (fold_deg, source)
 }
@@ -466,34 +469,75 @@ fn colour_tie_break<'h>(
     }
 }
 
-/// Whether colour tells apart the copies of an object whose grey picture is symmetric: its
-/// full picture is less symmetric than its grey one, and every grey copy of the chosen
-/// hypothesis found either agrees clearly worse in colour alone (judged only where the
-/// object is coloured) or correlates under [`REJECTED_COPY_SHARE`] as well over all
-/// channels. Colour seen between the spokes of an open wheel makes the full picture look
-/// less symmetric too, but agrees as well with every copy, which correlate as well.
-fn colour_breaks_symmetry(
+/// The symmetry colour leaves an object whose grey picture is symmetric, where it lifts
+/// some: its full picture is less symmetric than its grey one, and some grey copy of the
+/// chosen hypothesis either agrees clearly worse in colour alone (judged only where the
+/// object is coloured) or is rejected by the frames over all channels ([`frames_reject`]).
+/// The copies not told apart still prove their turns a symmetry, and so do those turns
+/// added up: what is left is the symmetry they generate, and at least the full picture's.
+/// A 6-blade fan with one marked blade at 446 RPM, 60 fps, agreed in colour 0.77 with its
+/// half-turn copy against 0.89 with its true turn, and 0.62–0.67 with the other four: 2-fold
+/// is left, under which its 44.6° a frame is settled, where 6-fold left it a quarter of a
+/// fold back, at -154 RPM. Colour seen between the spokes of an open wheel makes the full
+/// picture look less symmetric too, but agrees as well with every copy, which correlate as
+/// well: nothing is lifted.
+fn colour_symmetry(
     polar: &PolarOutcome,
     chosen: &Hypothesis,
     pool: &[&Hypothesis],
     colour: &ColourAgreements<'_>,
     cues: &Cues<'_>,
-) -> bool {
-    if polar.symmetry_full >= polar.symmetry_gray {
-        return false;
+) -> Option<u32> {
+    let k = polar.symmetry_gray;
+    if polar.symmetry_full >= k {
+        return None;
     }
-    let grey_fold = 360.0 / polar.symmetry_gray as f64;
-    let mut copies = pool
+    let copies = grey_copies(chosen, pool, k, cues.frame_interval);
+    if copies.is_empty() {
+        return None;
+    }
+    let told_apart = |h: &Hypothesis| !colour.alike(chosen, h) || frames_reject(chosen, h);
+    let alike = copies
         .iter()
-        .filter(|h| {
-            let offset = (h.model.omega - chosen.model.omega) * cues.frame_interval;
-            wrap_period(offset, grey_fold).abs() <= SAME_RUNG_DEG
-                && wrap_period(offset, 360.0).abs() > SAME_RUNG_DEG
+        .filter(|(_, h)| !told_apart(h))
+        .map(|(position, _)| *position);
+    let left = lcm(polar.symmetry_full.max(1), generated_order(k, alike));
+    tracing::debug!(
+        copies = ?copies
+            .iter()
+            .map(|(position, h)| (position, rpm_of(h), h.score, told_apart(h)))
+            .collect::<Vec<_>>(),
+        chosen = chosen.score,
+        left,
+        "colour symmetry"
+    );
+    (left < k).then_some(left)
+}
+
+/// The hypotheses in `pool` at a turned copy of `chosen` under a k-fold grey symmetry, each
+/// with its position (1..k, in folds).
+fn grey_copies<'h>(
+    chosen: &Hypothesis,
+    pool: &[&'h Hypothesis],
+    k: u32,
+    frame_interval: f64,
+) -> Vec<(u32, &'h Hypothesis)> {
+    let fold = 360.0 / k as f64;
+    pool.iter()
+        .filter_map(|h| {
+            let offset = (h.model.omega - chosen.model.omega) * frame_interval;
+            let position = ((offset / fold).round() as i64).rem_euclid(i64::from(k)) as u32;
+            let on_copy = wrap_period(offset, fold).abs() <= SAME_RUNG_DEG
+                && wrap_period(offset, 360.0).abs() > SAME_RUNG_DEG;
+            (on_copy && position != 0).then_some((position, *h))
         })
-        .peekable();
-    let told_apart =
-        |h: &&Hypothesis| !colour.alike(chosen, h) || h.score < REJECTED_COPY_SHARE * chosen.score;
-    copies.peek().is_some() && copies.all(told_apart)
+        .collect()
+}
+
+/// Whether the frames reject a copy of the chosen hypothesis (see [`REJECTED_COPY_MISS`]).
+fn frames_reject(chosen: &Hypothesis, copy: &Hypothesis) -> bool {
+    1.0 - copy.score >= REJECTED_COPY_MISS * (1.0 - chosen.score)
+        && copy.score < chosen.score - LOOK_ALIKE_MARGIN
 }
 
 /// The best correlation, unless reliable tracks agree with another hypothesis the frames
@@ -538,7 +582,7 @@ enum FoldSource {
 fn ladder_fold(
     polar: &PolarOutcome,
     chosen: &Hypothesis,
-    colour_breaks: bool,
+    colour_left: Option<u32>,
     look_alikes: &[&Hypothesis],
     copies_colour_alike: &[&Hypothesis],
     cues: &Cues<'_>,
@@ -546,13 +590,9 @@ fn ladder_fold(
     if let Some(k) = cues.options.blade_count {
         return (360.0 / k.max(1) as f64, FoldSource::Hint);
     }
-    // Colour that tells the arms apart lifts the grey symmetry.
-    let picture = if colour_breaks {
-        polar.symmetry_full
-    } else {
-        polar.symmetry_gray
-    }
-    .max(1);
+    // Colour that tells the arms apart lifts the grey symmetry (or part of it).
+    let colour_breaks = colour_left.is_some();
+    let picture = colour_left.unwrap_or(polar.symmetry_gray).max(1);
     let offset = |h: &&Hypothesis| (h.model.omega - chosen.model.omega) * cues.frame_interval;
     let offsets: Vec<f64> = look_alikes.iter().map(offset).collect();
     let all_offsets: Vec<f64> = copies_colour_alike.iter().map(offset).collect();
@@ -603,11 +643,14 @@ fn symmetry_note(
         return;
     }
     let how = match source {
-        FoldSource::Hint => "as the blade count says",
-        FoldSource::LookAlikes => "its turned copies match equally well",
-        FoldSource::Repeat => "its picture comes back whole after one copy's turn",
-        _ if colour_breaks => "colour breaks it",
-        _ => "colour does not break it",
+        FoldSource::Hint => "as the blade count says".to_string(),
+        FoldSource::LookAlikes => "its turned copies match equally well".to_string(),
+        FoldSource::Repeat => "its picture comes back whole after one copy's turn".to_string(),
+        _ if colour_breaks && order > 1 => {
+            format!("colour tells its copies apart but those every {fold_deg:.0}°")
+        }
+        _ if colour_breaks => "colour breaks it".to_string(),
+        _ => "colour does not break it".to_string(),
     };
     notes.push(format!(
         "the object looks the same every {:.0}° ({shown}-fold): {how}",
