@@ -51,7 +51,9 @@ def draw(rng):
     if blur:
         options.append(f"--blur {blur}")
     if rng.random() < 0.35:
-        options.append(f"--rolling-shutter-ms {rng.choice([8, 12, 18, 25, 33])}")
+        # A sensor reads its rows out within a frame interval (slow motion reads fast).
+        readout_ms = min(rng.choice([8, 12, 18, 25, 33]), math.floor(10000 / fps) / 10)
+        options.append(f"--rolling-shutter-ms {readout_ms:g}")
     if rng.random() < 0.4:
         options.append(f"--noise {rng.choice([1, 2, 4])}")
     if rng.random() < 0.2:
