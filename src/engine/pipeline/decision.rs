@@ -56,14 +56,16 @@ const COLOUR_MARGIN: f64 = 0.15;
 /// match (a correlation of 1) by this many times what the chosen hypothesis misses, and
 /// correlates worse than it by more than [`LOOK_ALIKE_MARGIN`]. A symmetric object's copy
 /// matches as well as the chosen turn but for what spoils both (an outline a little off, a
-/// shear, noise), so it misses by about as much: the grey copies of 300 probe clips' fans,
-/// wheels and arms missed by at most 1.6 times their chosen's. A mark on one blade or arm
-/// spoils only the copies: a 2-arm object with one coloured marker at -921 RPM, 30 fps,
-/// correlated 0.97 at its true turn and 0.62 at its copy's (13.8 times the miss), though
-/// colour alone agreed about as well with both; a 3-arm spinner with one coloured arm at
-/// 2354 RPM, 24 fps, 0.93 and 0.31–0.32 (10.4 times). A marker smeared grey by a half-open
-/// shutter is missed by 1.6 times, and left a symmetry.
-const REJECTED_COPY_MISS: f64 = 2.0;
+/// shear, noise), so it misses by about as much: the grey copies of 350 probe clips' fans,
+/// wheels and arms missed by at most 1.6 times their chosen's, and by 2.1 times on a 3-arm
+/// object filmed at 120 fps (turning 7° a frame, its copies 127° and 113° the other way).
+/// A mark on one blade or arm spoils only the copies: a 2-arm
+/// object with one coloured marker at -921 RPM, 30 fps, correlated 0.97 at its true turn and
+/// 0.62 at its copy's (13.8 times the miss), though colour alone agreed about as well with
+/// both; a 3-arm spinner with one coloured arm at 2354 RPM, 24 fps, 0.93 and 0.31–0.32
+/// (10.4 times). Marks that spoil their copies less (a marker smeared grey by a half-open
+/// shutter, 1.6 times) leave a symmetry: the answer stays open rather than wrong.
+const REJECTED_COPY_MISS: f64 = 3.0;
 /// A bladed rotor whose veil depth is below this is taken for a veil. Sharp blades, opaque
 /// or translucent, reach 1 at least (see [`crate::engine::veil`]); the reading loses some
 /// of the span to noise, to the hub and rim in its rings and to the blur a slow fan's own
