@@ -38,8 +38,9 @@ pub(super) fn near_limit(step_deg: f64, fold_deg: f64) -> bool {
 }
 
 /// Hypotheses this close in score to the best are weighed as its possible look-alikes when
-/// the symmetry is read from their spacing: following a turned copy from a rougher start
-/// scores a little lower.
+/// the symmetry is read from their spacing, and when a rolling-shutter shear is checked for
+/// keeping the speed it was found at: following a turned copy from a rougher start scores a
+/// little lower.
 pub(super) const LOOK_ALIKE_MARGIN: f64 = 3.0 * AMBIGUITY_MARGIN;
 /// The ladder reaches this many turns per frame at least, and this speed at least: the
 /// fastest speeds a phone user films (drills, model propellers) within a few times the
