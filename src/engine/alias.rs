@@ -36,13 +36,20 @@ fn copies_seen(offsets_deg: &[f64], k: u32, tolerance_deg: f64) -> Option<(usize
     let mut seen = vec![false; k as usize];
     let mut all_fit = true;
     for d in offsets_deg {
-        if wrap_period(*d, fold).abs() <= tolerance_deg {
-            seen[((d / fold).round() as i64).rem_euclid(k as i64) as usize] = true;
-        } else {
-            all_fit = false;
+        match copy_position(*d, k, tolerance_deg) {
+            Some(position) => seen[position as usize] = true,
+            None => all_fit = false,
         }
     }
     Some((seen.iter().skip(1).filter(|s| **s).count(), all_fit))
+}
+
+/// Which of a k-fold object's turned copies (0 for none, 1..k in folds) an offset per frame
+/// stands at, within `tolerance_deg`; `None` when it stands at none.
+pub fn copy_position(offset_deg: f64, k: u32, tolerance_deg: f64) -> Option<u32> {
+    let fold = 360.0 / k as f64;
+    (wrap_period(offset_deg, fold).abs() <= tolerance_deg)
+        .then(|| ((offset_deg / fold).round() as i64).rem_euclid(i64::from(k)) as u32)
 }
 
 /// The symmetry order that explains look-alike steps: `offsets_deg` are the per-frame steps

@@ -12,7 +12,8 @@ use super::AMBIGUITY_MARGIN;
 use super::crosscheck::copies_proven;
 use super::polar_pass::PolarOutcome;
 use crate::engine::alias::{
-    apparent_step, generated_order, ladder, lcm, symmetry_from_all_copies, symmetry_from_offsets,
+    apparent_step, copy_position, generated_order, ladder, lcm, symmetry_from_all_copies,
+    symmetry_from_offsets,
 };
 use crate::engine::angle::TrackRate;
 use crate::engine::blur::fold_arc;
@@ -499,16 +500,22 @@ fn colour_symmetry(
     if copies.is_empty() {
         return None;
     }
-    let told_apart = |h: &Hypothesis| !colour.alike(chosen, h) || frames_reject(chosen, h);
-    let alike = copies
+    let judged: Vec<(u32, &Hypothesis, bool)> = copies
+        .into_iter()
+        .map(|(position, h)| {
+            let told_apart = !colour.alike(chosen, h) || frames_reject(chosen, h);
+            (position, h, told_apart)
+        })
+        .collect();
+    let alike = judged
         .iter()
-        .filter(|(_, h)| !told_apart(h))
-        .map(|(position, _)| *position);
+        .filter(|(_, _, told_apart)| !told_apart)
+        .map(|(position, _, _)| *position);
     let left = lcm(polar.symmetry_full.max(1), generated_order(k, alike));
     tracing::debug!(
-        copies = ?copies
+        copies = ?judged
             .iter()
-            .map(|(position, h)| (position, rpm_of(h), h.score, told_apart(h)))
+            .map(|(position, h, told_apart)| (position, rpm_of(h), h.score, told_apart))
             .collect::<Vec<_>>(),
         chosen = chosen.score,
         left,
@@ -525,14 +532,11 @@ fn grey_copies<'h>(
     k: u32,
     frame_interval: f64,
 ) -> Vec<(u32, &'h Hypothesis)> {
-    let fold = 360.0 / k as f64;
     pool.iter()
         .filter_map(|h| {
             let offset = (h.model.omega - chosen.model.omega) * frame_interval;
-            let position = ((offset / fold).round() as i64).rem_euclid(i64::from(k)) as u32;
-            let on_copy = wrap_period(offset, fold).abs() <= SAME_RUNG_DEG
-                && wrap_period(offset, 360.0).abs() > SAME_RUNG_DEG;
-            (on_copy && position != 0).then_some((position, *h))
+            let position = copy_position(offset, k, SAME_RUNG_DEG)?;
+            (position != 0).then_some((position, *h))
         })
         .collect()
 }
